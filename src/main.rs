@@ -1,0 +1,4 @@
+//! The `orchesis` binary: parses configuration and runs one mode.
+fn main() {
+    println!("orchesis");
+}
