@@ -1,0 +1,1 @@
+//! Metadata store: one contract over SQLite and PostgreSQL.
