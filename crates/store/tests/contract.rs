@@ -1,0 +1,752 @@
+//! The store contract: every test runs against SQLite and, when
+//! `ORCHESIS_TEST_POSTGRES_URL` is set, against a fresh PostgreSQL database.
+
+use store::model::{
+    AssetData, AssetKind, CameraData, DistortionModel, PerformerData, RigidPose, SessionData,
+    TakeData, WorkData,
+};
+use store::testing::{POSTGRES_URL_VAR, ScratchDb, sqlite_store};
+use store::{ListFilter, NewUpload, Scope, Store, StoreError};
+use uuid::Uuid;
+
+/// Declares one `#[tokio::test]` per backend for each contract function.
+macro_rules! contract {
+    ($($name:ident),* $(,)?) => {$(
+        mod $name {
+            #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+            async fn sqlite() {
+                let dir = tempfile::tempdir().unwrap();
+                let store = super::sqlite_store(dir.path()).await.unwrap();
+                super::$name(store).await;
+            }
+
+            #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+            async fn postgres() {
+                let Ok(url) = std::env::var(super::POSTGRES_URL_VAR) else {
+                    eprintln!("{} not set: PostgreSQL contract test skipped", super::POSTGRES_URL_VAR);
+                    return;
+                };
+                let db = super::ScratchDb::create(&url).await.unwrap();
+                let store = super::Store::connect(&db.url).await.unwrap();
+                store.migrate().await.unwrap();
+                super::$name(store.clone()).await;
+                store.close().await;
+                db.drop_database().await.unwrap();
+            }
+        }
+    )*};
+}
+
+contract!(
+    crud_round_trip,
+    versions_and_if_match,
+    references_must_exist,
+    camera_rules,
+    list_filters_and_cursor,
+    session_performer_links,
+    tokens_lifecycle,
+    bootstrap_token_once,
+    uploads_become_assets,
+    concurrent_writers_never_see_locked,
+    audit_log_records_writes,
+    migrations_are_idempotent,
+);
+
+fn session(title: &str) -> SessionData {
+    SessionData {
+        title: title.into(),
+        date: Some("2026-03-14".into()),
+        place: Some("Huaihua".into()),
+        studio: Some("Studio A".into()),
+        notes: None,
+        work_id: None,
+        performer_ids: vec![],
+        licence: Some("CC-BY-4.0".into()),
+        performer_consent: true,
+        embargo_until: None,
+    }
+}
+
+fn take(session_id: Uuid, name: &str) -> TakeData {
+    TakeData {
+        session_id,
+        name: name.into(),
+        fps: Some(60.0),
+        frame_count: Some(2460),
+        start_timecode: Some("10:00:00:00".into()),
+        notes: None,
+    }
+}
+
+fn camera(take_id: Uuid, name: &str) -> CameraData {
+    CameraData {
+        take_id,
+        name: name.into(),
+        width: 1920,
+        height: 1080,
+        intrinsics: [1400.0, 0.0, 960.0, 0.0, 1400.0, 540.0, 0.0, 0.0, 1.0],
+        distortion_model: DistortionModel::BrownConrady,
+        distortion: vec![-0.1, 0.01, 0.0, 0.0, 0.0],
+        world_from_camera: RigidPose {
+            rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            translation: [0.0, -3.0, 1.5],
+        },
+    }
+}
+
+fn field_paths(e: &StoreError) -> Vec<String> {
+    match e {
+        StoreError::Invalid(fields) => fields.iter().map(|f| f.path.clone()).collect(),
+        other => panic!("expected a validation error, got {other:?}"),
+    }
+}
+
+async fn crud_round_trip(store: Store) {
+    let p = store
+        .create(
+            "t",
+            PerformerData {
+                name: "Li Wei".into(),
+                birth_year: Some(1990),
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    assert_eq!(p.version, 1);
+    let got = store.get::<PerformerData>(p.id).await.unwrap();
+    assert_eq!(got.data, p.data);
+    assert_eq!(got.created_at, p.created_at);
+
+    let updated = store
+        .update::<PerformerData>("t", p.id, None, |d| {
+            Ok(PerformerData {
+                notes: Some("lead".into()),
+                ..d.clone()
+            })
+        })
+        .await
+        .unwrap();
+    assert_eq!(updated.version, 2);
+    assert_eq!(
+        store
+            .get::<PerformerData>(p.id)
+            .await
+            .unwrap()
+            .data
+            .notes
+            .as_deref(),
+        Some("lead")
+    );
+
+    store
+        .delete::<PerformerData>("t", p.id, None)
+        .await
+        .unwrap();
+    assert!(matches!(
+        store.get::<PerformerData>(p.id).await,
+        Err(StoreError::NotFound { .. })
+    ));
+    assert!(matches!(
+        store.delete::<PerformerData>("t", p.id, None).await,
+        Err(StoreError::NotFound { .. })
+    ));
+
+    // Deleting a session cascades to its takes and their cameras.
+    let s = store.create("t", session("s")).await.unwrap();
+    let t = store.create("t", take(s.id, "take 1")).await.unwrap();
+    let c = store.create("t", camera(t.id, "cam01")).await.unwrap();
+    store.delete::<SessionData>("t", s.id, None).await.unwrap();
+    assert!(matches!(
+        store.get::<TakeData>(t.id).await,
+        Err(StoreError::NotFound { .. })
+    ));
+    assert!(matches!(
+        store.get::<CameraData>(c.id).await,
+        Err(StoreError::NotFound { .. })
+    ));
+}
+
+async fn versions_and_if_match(store: Store) {
+    let w = store
+        .create(
+            "t",
+            WorkData {
+                title: "Huaihua Yang Opera".into(),
+                choreographer: None,
+                tradition: Some("Yang Opera, Huaihua, Hunan".into()),
+                genre: Some("opera".into()),
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    let ok = store
+        .update::<WorkData>("t", w.id, Some(1), |d| {
+            Ok(WorkData {
+                genre: Some("xi".into()),
+                ..d.clone()
+            })
+        })
+        .await
+        .unwrap();
+    assert_eq!(ok.version, 2);
+    let stale = store
+        .update::<WorkData>("t", w.id, Some(1), |d| Ok(d.clone()))
+        .await;
+    assert!(
+        matches!(stale, Err(StoreError::VersionMismatch { current: 2, .. })),
+        "{stale:?}"
+    );
+    assert!(matches!(
+        store.delete::<WorkData>("t", w.id, Some(1)).await,
+        Err(StoreError::VersionMismatch { .. })
+    ));
+    store.delete::<WorkData>("t", w.id, Some(2)).await.unwrap();
+}
+
+async fn references_must_exist(store: Store) {
+    let missing = Uuid::now_v7();
+    let err = store
+        .create("t", take(missing, "orphan"))
+        .await
+        .unwrap_err();
+    assert_eq!(field_paths(&err), vec!["/session_id"]);
+    let mut s = session("refs");
+    s.work_id = Some(missing);
+    s.performer_ids = vec![missing];
+    let err = store.create("t", s).await.unwrap_err();
+    assert_eq!(field_paths(&err), vec!["/work_id", "/performer_ids/0"]);
+
+    // A performer who appears in a session cannot be deleted from under it.
+    let p = store
+        .create(
+            "t",
+            PerformerData {
+                name: "A".into(),
+                birth_year: None,
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    let mut s = session("with performer");
+    s.performer_ids = vec![p.id];
+    store.create("t", s).await.unwrap();
+    let err = store
+        .delete::<PerformerData>("t", p.id, None)
+        .await
+        .unwrap_err();
+    assert!(matches!(err, StoreError::StillReferenced(_)), "{err:?}");
+    assert!(store.get::<PerformerData>(p.id).await.is_ok());
+}
+
+async fn camera_rules(store: Store) {
+    let s = store.create("t", session("cams")).await.unwrap();
+    let t = store.create("t", take(s.id, "t")).await.unwrap();
+    store.create("t", camera(t.id, "cam01")).await.unwrap();
+    let dup = store.create("t", camera(t.id, "cam01")).await.unwrap_err();
+    assert!(
+        matches!(dup, StoreError::Conflict(ref m) if m.contains("cam01")),
+        "{dup:?}"
+    );
+
+    let mut bad = camera(t.id, "cam02");
+    bad.intrinsics[0] = -1400.0;
+    bad.intrinsics[4] = f64::NAN;
+    bad.world_from_camera.rotation[0] = 2.0;
+    bad.distortion = vec![0.1];
+    let err = store.create("t", bad).await.unwrap_err();
+    let paths = field_paths(&err);
+    for want in [
+        "/intrinsics/0",
+        "/intrinsics/4",
+        "/distortion",
+        "/world_from_camera/rotation",
+    ] {
+        assert!(
+            paths.iter().any(|p| p == want),
+            "missing {want} in {paths:?}"
+        );
+    }
+    // An update cannot break the rules either, and the stored camera is unchanged.
+    let cams = store
+        .list::<CameraData>(
+            &ListFilter {
+                take: Some(t.id),
+                ..Default::default()
+            },
+            None,
+            10,
+        )
+        .await
+        .unwrap();
+    let id = cams.items[0].id;
+    let err = store
+        .update::<CameraData>("t", id, None, |c| {
+            Ok(CameraData {
+                width: 0,
+                ..c.clone()
+            })
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(field_paths(&err), vec!["/width"]);
+    assert_eq!(store.get::<CameraData>(id).await.unwrap().data.width, 1920);
+}
+
+async fn list_filters_and_cursor(store: Store) {
+    let yang = store
+        .create(
+            "t",
+            WorkData {
+                title: "Nuo".into(),
+                choreographer: None,
+                tradition: Some("Yang Opera, Huaihua, Hunan".into()),
+                genre: None,
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    let p = store
+        .create(
+            "t",
+            PerformerData {
+                name: "Zhang".into(),
+                birth_year: None,
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    let mut ids = Vec::new();
+    for i in 0..7 {
+        let mut s = session(&format!("session {i}"));
+        s.date = Some(format!("2026-01-{:02}", i + 1));
+        if i % 2 == 0 {
+            s.work_id = Some(yang.id);
+            s.performer_ids = vec![p.id];
+        }
+        if i == 3 {
+            s.notes = Some("Rehearsal 100%_done".into());
+        }
+        ids.push(store.create("t", s).await.unwrap().id);
+    }
+    // Paging walks every record once, in creation order.
+    let mut seen = Vec::new();
+    let mut cursor = None;
+    loop {
+        let page = store
+            .list::<SessionData>(&ListFilter::default(), cursor, 3)
+            .await
+            .unwrap();
+        seen.extend(page.items.iter().map(|r| r.id));
+        match page.next_cursor {
+            Some(c) => cursor = Some(c.parse().unwrap()),
+            None => break,
+        }
+    }
+    assert_eq!(seen, ids);
+
+    let by = |f: ListFilter| {
+        let store = store.clone();
+        async move {
+            store
+                .list::<SessionData>(&f, None, 100)
+                .await
+                .unwrap()
+                .items
+                .len()
+        }
+    };
+    assert_eq!(
+        by(ListFilter {
+            work: Some(yang.id),
+            ..Default::default()
+        })
+        .await,
+        4
+    );
+    assert_eq!(
+        by(ListFilter {
+            performer: Some(p.id),
+            ..Default::default()
+        })
+        .await,
+        4
+    );
+    assert_eq!(
+        by(ListFilter {
+            tradition: Some("huaihua".into()),
+            ..Default::default()
+        })
+        .await,
+        4
+    );
+    assert_eq!(
+        by(ListFilter {
+            date_from: Some("2026-01-03".into()),
+            date_to: Some("2026-01-05".into()),
+            ..Default::default()
+        })
+        .await,
+        3
+    );
+    assert_eq!(
+        by(ListFilter {
+            q: Some("100%_".into()),
+            ..Default::default()
+        })
+        .await,
+        1
+    );
+    assert_eq!(
+        by(ListFilter {
+            q: Some("SESSION 6".into()),
+            ..Default::default()
+        })
+        .await,
+        1
+    );
+
+    // Takes filter through their session.
+    for (i, sid) in ids.iter().enumerate() {
+        store
+            .create("t", take(*sid, &format!("take {i}")))
+            .await
+            .unwrap();
+    }
+    let takes = store
+        .list::<TakeData>(
+            &ListFilter {
+                performer: Some(p.id),
+                ..Default::default()
+            },
+            None,
+            100,
+        )
+        .await
+        .unwrap();
+    assert_eq!(takes.items.len(), 4);
+    let takes = store
+        .list::<TakeData>(
+            &ListFilter {
+                session: Some(ids[1]),
+                ..Default::default()
+            },
+            None,
+            100,
+        )
+        .await
+        .unwrap();
+    assert_eq!(takes.items.len(), 1);
+    // A filter that does not apply is refused, not ignored.
+    let err = store
+        .list::<PerformerData>(
+            &ListFilter {
+                work: Some(yang.id),
+                ..Default::default()
+            },
+            None,
+            10,
+        )
+        .await
+        .unwrap_err();
+    assert_eq!(field_paths(&err), vec!["/work"]);
+}
+
+async fn session_performer_links(store: Store) {
+    let a = store
+        .create(
+            "t",
+            PerformerData {
+                name: "A".into(),
+                birth_year: None,
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    let b = store
+        .create(
+            "t",
+            PerformerData {
+                name: "B".into(),
+                birth_year: None,
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    let mut s = session("duet");
+    s.performer_ids = vec![a.id, b.id];
+    let s = store.create("t", s).await.unwrap();
+    let only_b = |f| ListFilter {
+        performer: Some(f),
+        ..Default::default()
+    };
+    assert_eq!(
+        store
+            .list::<SessionData>(&only_b(a.id), None, 10)
+            .await
+            .unwrap()
+            .items
+            .len(),
+        1
+    );
+    store
+        .update::<SessionData>("t", s.id, None, |d| {
+            Ok(SessionData {
+                performer_ids: vec![b.id],
+                ..d.clone()
+            })
+        })
+        .await
+        .unwrap();
+    assert_eq!(
+        store
+            .list::<SessionData>(&only_b(a.id), None, 10)
+            .await
+            .unwrap()
+            .items
+            .len(),
+        0
+    );
+    assert_eq!(
+        store
+            .list::<SessionData>(&only_b(b.id), None, 10)
+            .await
+            .unwrap()
+            .items
+            .len(),
+        1
+    );
+    // Now A is free to go.
+    store
+        .delete::<PerformerData>("t", a.id, None)
+        .await
+        .unwrap();
+}
+
+async fn tokens_lifecycle(store: Store) {
+    let new = store
+        .create_token("cli", "studio", &[Scope::Upload, Scope::Read])
+        .await
+        .unwrap();
+    assert_eq!(new.token.scopes, vec![Scope::Read, Scope::Upload]);
+    let secret = new.secret.expose().to_owned();
+    assert!(secret.starts_with("orc_") && secret.len() >= 4 + 43);
+    let t = store
+        .authenticate(&secret)
+        .await
+        .unwrap()
+        .expect("token authenticates");
+    assert_eq!(t.id, new.token.id);
+    assert!(
+        store
+            .authenticate("orc_not-a-token")
+            .await
+            .unwrap()
+            .is_none()
+    );
+    assert!(
+        store
+            .authenticate(&format!("{secret}x"))
+            .await
+            .unwrap()
+            .is_none()
+    );
+    let listed = store.list_tokens().await.unwrap();
+    assert_eq!(listed.len(), 1);
+    store.revoke_token("cli", new.token.id).await.unwrap();
+    assert!(store.authenticate(&secret).await.unwrap().is_none());
+    assert!(store.list_tokens().await.unwrap()[0].revoked_at.is_some());
+    assert!(matches!(
+        store.revoke_token("cli", Uuid::now_v7()).await,
+        Err(StoreError::NotFound { .. })
+    ));
+    assert!(store.create_token("cli", "none", &[]).await.is_err());
+}
+
+async fn bootstrap_token_once(store: Store) {
+    let (a, b) = tokio::join!(store.bootstrap_admin_token(), store.bootstrap_admin_token());
+    let issued: Vec<_> = [a.unwrap(), b.unwrap()].into_iter().flatten().collect();
+    assert_eq!(issued.len(), 1, "exactly one bootstrap token");
+    assert_eq!(issued[0].token.scopes, vec![Scope::Admin]);
+    assert!(store.bootstrap_admin_token().await.unwrap().is_none());
+    // Revoking every token does not re-open the bootstrap.
+    store.revoke_token("cli", issued[0].token.id).await.unwrap();
+    assert!(store.bootstrap_admin_token().await.unwrap().is_none());
+}
+
+async fn uploads_become_assets(store: Store) {
+    let s = store.create("t", session("up")).await.unwrap();
+    let t = store.create("t", take(s.id, "t")).await.unwrap();
+    let cam = store.create("t", camera(t.id, "cam01")).await.unwrap();
+    let other_take = store.create("t", take(s.id, "t2")).await.unwrap();
+    let new = |name: &str, camera_id| NewUpload {
+        take_id: t.id,
+        camera_id,
+        kind: AssetKind::Video,
+        name: name.into(),
+        media_type: "video/mp4".into(),
+        length: 10,
+        sha256: None,
+        metadata: serde_json::json!({"filename": name}),
+        expires_ms: store::now_ms() + 60_000,
+    };
+    let up = store
+        .create_upload("t", new("cam01.mp4", Some(cam.id)))
+        .await
+        .unwrap();
+    let sha = "a".repeat(64);
+    let asset = store.complete_upload("t", up.id, &sha, 10).await.unwrap();
+    assert_eq!(asset.data.camera_id, Some(cam.id));
+    assert_eq!(asset.data.size, 10);
+    // Completing twice yields the same asset, not a second one.
+    let again = store.complete_upload("t", up.id, &sha, 10).await.unwrap();
+    assert_eq!(again.id, asset.id);
+    // The name is now taken within the take.
+    assert!(matches!(
+        store.create_upload("t", new("cam01.mp4", None)).await,
+        Err(StoreError::Conflict(_))
+    ));
+    // A camera of another take is refused.
+    let mut wrong = new("x.mp4", Some(cam.id));
+    wrong.take_id = other_take.id;
+    assert_eq!(
+        field_paths(&store.create_upload("t", wrong).await.unwrap_err()),
+        vec!["/camera_id"]
+    );
+    assert_eq!(
+        field_paths(
+            &store
+                .create_upload("t", new("../x", None))
+                .await
+                .unwrap_err()
+        ),
+        vec!["/name"]
+    );
+
+    // PUT of the same content is idempotent; other content under the name conflicts.
+    let data = AssetData {
+        take_id: t.id,
+        camera_id: None,
+        kind: AssetKind::Calibration,
+        name: "calibration.toml".into(),
+        sha256: "b".repeat(64),
+        media_type: "application/toml".into(),
+        size: 5,
+        original_name: Some("Calib.toml".into()),
+    };
+    let (first, created) = store.put_asset("t", data.clone()).await.unwrap();
+    assert!(created);
+    let (second, created) = store.put_asset("t", data.clone()).await.unwrap();
+    assert!(!created);
+    assert_eq!(first.id, second.id);
+    let other = AssetData {
+        sha256: "c".repeat(64),
+        ..data
+    };
+    assert!(matches!(
+        store.put_asset("t", other).await,
+        Err(StoreError::Conflict(_))
+    ));
+    assert_eq!(store.blob_stats().await.unwrap(), (2, 15));
+
+    // Expiry lists only unfinished uploads past their time.
+    let mut stale = new("stale.mp4", None);
+    stale.expires_ms = 1;
+    let stale = store.create_upload("t", stale).await.unwrap();
+    assert_eq!(
+        store.expired_uploads(store::now_ms()).await.unwrap(),
+        vec![stale.id]
+    );
+    store.delete_upload("t", stale.id).await.unwrap();
+    assert!(
+        store
+            .expired_uploads(store::now_ms())
+            .await
+            .unwrap()
+            .is_empty()
+    );
+}
+
+async fn concurrent_writers_never_see_locked(store: Store) {
+    let s = store.create("t", session("busy")).await.unwrap();
+    let mut tasks = Vec::new();
+    for w in 0..8 {
+        let store = store.clone();
+        tasks.push(tokio::spawn(async move {
+            for i in 0..25 {
+                let t = store.create("t", take(s.id, &format!("w{w} t{i}"))).await?;
+                store
+                    .update::<TakeData>("t", t.id, Some(1), |d| {
+                        Ok(TakeData {
+                            frame_count: Some(i),
+                            ..d.clone()
+                        })
+                    })
+                    .await?;
+            }
+            Ok::<_, StoreError>(())
+        }));
+    }
+    for t in tasks {
+        t.await.unwrap().unwrap();
+    }
+    let all = store
+        .list::<TakeData>(
+            &ListFilter {
+                session: Some(s.id),
+                ..Default::default()
+            },
+            None,
+            1000,
+        )
+        .await
+        .unwrap();
+    assert_eq!(all.items.len(), 200);
+    assert!(all.items.iter().all(|t| t.version == 2));
+}
+
+async fn audit_log_records_writes(store: Store) {
+    let p = store
+        .create(
+            "alice",
+            PerformerData {
+                name: "A".into(),
+                birth_year: None,
+                notes: None,
+            },
+        )
+        .await
+        .unwrap();
+    store
+        .update::<PerformerData>("bob", p.id, None, |d| Ok(d.clone()))
+        .await
+        .unwrap();
+    store
+        .delete::<PerformerData>("carol", p.id, None)
+        .await
+        .unwrap();
+    let log = store.audit_log(10).await.unwrap();
+    let got: Vec<(&str, &str)> = log
+        .iter()
+        .map(|e| (e.actor.as_str(), e.action.as_str()))
+        .collect();
+    assert_eq!(
+        got,
+        vec![("carol", "delete"), ("bob", "update"), ("alice", "create")]
+    );
+    assert!(
+        log.iter()
+            .all(|e| e.entity == "performer" && e.entity_id == p.id.to_string())
+    );
+}
+
+async fn migrations_are_idempotent(store: Store) {
+    store.migrate().await.unwrap();
+    store.ping().await.unwrap();
+}
