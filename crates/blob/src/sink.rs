@@ -1,0 +1,260 @@
+//! `Sink`: a file being appended to on the blocking pool while the async caller keeps receiving.
+//!
+//! Bytes are gathered into a buffer of at least [`DISPATCH_BYTES`]; each full buffer is written
+//! and hashed by one `spawn_blocking` task, so hashing never runs on an async worker thread and
+//! the next buffer fills while the previous one is written (one write in flight at most). An
+//! error from a write surfaces on a later call (`write`, `finish`, `into_job`). It owns no path
+//! policy: callers decide where the file lives and what happens after it is synced.
+
+use std::fs::File;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest as _, Sha256};
+use tokio::task::JoinHandle;
+
+use crate::error::{BlobError, Result, io_err};
+
+/// Buffered bytes that trigger a write. Large enough that a stream of small HTTP frames costs
+/// one blocking task per MiB rather than per frame.
+pub(crate) const DISPATCH_BYTES: usize = 1 << 20;
+
+/// Free space is re-checked after this many bytes have been written since the last check.
+const SPACE_CHECK_EVERY: u64 = 32 << 20;
+
+/// Bytes available to unprivileged users on the filesystem holding `path`.
+pub(crate) fn available_space(path: &Path) -> Result<u64> {
+    let st = rustix::fs::statvfs(path).map_err(|e| io_err("statvfs", path, e.into()))?;
+    Ok(st.f_bavail.saturating_mul(st.f_frsize))
+}
+
+/// Fails with `InsufficientStorage` unless `min_free + incoming` bytes are available.
+pub(crate) fn ensure_space(path: &Path, min_free: u64, incoming: u64) -> Result<()> {
+    let required = min_free.saturating_add(incoming);
+    if required == 0 {
+        return Ok(());
+    }
+    let available = available_space(path)?;
+    if available < required {
+        return Err(BlobError::InsufficientStorage {
+            available: Some(available),
+            required,
+        });
+    }
+    Ok(())
+}
+
+/// Periodic headroom check, run on the blocking thread before each buffer is written.
+#[derive(Debug)]
+pub(crate) struct SpaceWatch {
+    pub(crate) root: PathBuf,
+    pub(crate) min_free: u64,
+    unchecked: u64,
+}
+
+impl SpaceWatch {
+    /// A watch whose first check happens after `SPACE_CHECK_EVERY` bytes (callers check once
+    /// up front, before accepting the write).
+    pub(crate) fn new(root: PathBuf, min_free: u64) -> Self {
+        Self {
+            root,
+            min_free,
+            unchecked: 0,
+        }
+    }
+
+    fn before_write(&mut self, n: u64) -> Result<()> {
+        self.unchecked = self.unchecked.saturating_add(n);
+        if self.unchecked >= SPACE_CHECK_EVERY {
+            ensure_space(&self.root, self.min_free, n)?;
+            self.unchecked = 0;
+        }
+        Ok(())
+    }
+}
+
+/// The state a blocking write task owns: the file, the running hash and the reusable buffer.
+#[derive(Debug)]
+pub(crate) struct Job {
+    pub(crate) file: File,
+    /// `None` once a write failed part-way: the file and any hash would no longer agree.
+    pub(crate) hasher: Option<Sha256>,
+    /// File length implied by the successful writes (start offset plus bytes written).
+    pub(crate) written: u64,
+    pub(crate) path: PathBuf,
+    buf: Vec<u8>,
+    error: Option<BlobError>,
+    space: SpaceWatch,
+}
+
+impl Job {
+    fn run(&mut self) {
+        if self.error.is_some() || self.buf.is_empty() {
+            return;
+        }
+        let n = self.buf.len() as u64;
+        if let Err(e) = self.space.before_write(n) {
+            self.error = Some(e);
+            return;
+        }
+        match self.file.write_all(&self.buf) {
+            Ok(()) => {
+                if let Some(h) = &mut self.hasher {
+                    h.update(&self.buf);
+                }
+                self.written += n;
+            }
+            Err(e) => {
+                self.hasher = None;
+                self.error = Some(io_err("write", &self.path, e));
+            }
+        }
+    }
+
+    /// `fsync` of the file's data and metadata.
+    pub(crate) fn sync(&self) -> Result<()> {
+        self.file
+            .sync_all()
+            .map_err(|e| io_err("fsync", &self.path, e))
+    }
+}
+
+#[derive(Debug)]
+enum State {
+    Idle(Box<Job>),
+    Busy(JoinHandle<Box<Job>>),
+    /// Only seen if a blocking task panicked; the file handle is lost with it.
+    Lost,
+}
+
+/// A pipelined, hashing appender. See the module docs.
+#[derive(Debug)]
+pub(crate) struct Sink {
+    state: State,
+    pending: Vec<u8>,
+    accepted: u64,
+    poisoned: bool,
+}
+
+impl Sink {
+    /// Wraps an open file positioned at its end; `start` is its current length.
+    pub(crate) fn new(
+        file: File,
+        hasher: Option<Sha256>,
+        start: u64,
+        path: PathBuf,
+        space: SpaceWatch,
+    ) -> Self {
+        let job = Job {
+            file,
+            hasher,
+            written: start,
+            path,
+            buf: Vec::new(),
+            error: None,
+            space,
+        };
+        Self {
+            state: State::Idle(Box::new(job)),
+            pending: Vec::new(),
+            accepted: start,
+            poisoned: false,
+        }
+    }
+
+    /// Start offset plus every byte accepted by `write` (some may still be buffered).
+    pub(crate) fn accepted(&self) -> u64 {
+        self.accepted
+    }
+
+    /// Waits for the write in flight, if any, and returns the idle job.
+    async fn settle(&mut self) -> Result<&mut Box<Job>> {
+        if let State::Busy(handle) = &mut self.state {
+            match handle.await {
+                Ok(job) => self.state = State::Idle(job),
+                Err(e) => {
+                    self.poisoned = true;
+                    self.state = State::Lost;
+                    return Err(BlobError::Io {
+                        op: "write (task)",
+                        path: PathBuf::new(),
+                        source: e.into(),
+                    });
+                }
+            }
+        }
+        match &mut self.state {
+            State::Idle(job) => Ok(job),
+            _ => Err(BlobError::Poisoned),
+        }
+    }
+
+    /// Hands the pending buffer to a blocking task; returns the previous task's error, if any.
+    async fn dispatch(&mut self) -> Result<()> {
+        let job = self.settle().await?;
+        if let Some(e) = job.error.take() {
+            self.poisoned = true;
+            return Err(e);
+        }
+        let State::Idle(mut job) = std::mem::replace(&mut self.state, State::Lost) else {
+            return Err(BlobError::Poisoned);
+        };
+        std::mem::swap(&mut job.buf, &mut self.pending);
+        self.pending.clear();
+        self.state = State::Busy(tokio::task::spawn_blocking(move || {
+            job.run();
+            job
+        }));
+        Ok(())
+    }
+
+    /// Accepts `data`; it is written once a full buffer has gathered (or at `finish`).
+    pub(crate) async fn write(&mut self, data: &[u8]) -> Result<()> {
+        if self.poisoned {
+            return Err(BlobError::Poisoned);
+        }
+        self.pending.extend_from_slice(data);
+        self.accepted += data.len() as u64;
+        if self.pending.len() >= DISPATCH_BYTES {
+            self.dispatch().await?;
+        }
+        Ok(())
+    }
+
+    /// Writes what is buffered, waits for it and returns the job, or the first write error.
+    pub(crate) async fn finish(mut self) -> Result<Box<Job>> {
+        if self.poisoned {
+            return Err(BlobError::Poisoned);
+        }
+        if !self.pending.is_empty() {
+            self.dispatch().await?;
+        }
+        let job = self.settle().await?;
+        if let Some(e) = job.error.take() {
+            return Err(e);
+        }
+        self.take_job()
+    }
+
+    /// Like `finish`, but returns the job even after a write error, together with that error;
+    /// for callers that keep whatever reached the file (`commit_partial`, `rollback`).
+    pub(crate) async fn into_job(mut self) -> Result<(Box<Job>, Option<BlobError>)> {
+        if !self.pending.is_empty() && !self.poisoned {
+            // A dispatch error is the previous write's; it is kept in the job's slot below.
+            if let Err(e) = self.dispatch().await {
+                let job = self.take_job()?;
+                return Ok((job, Some(e)));
+            }
+        }
+        let job = self.settle().await?;
+        let err = job.error.take();
+        Ok((self.take_job()?, err))
+    }
+
+    fn take_job(&mut self) -> Result<Box<Job>> {
+        match std::mem::replace(&mut self.state, State::Lost) {
+            State::Idle(job) => Ok(job),
+            _ => Err(BlobError::Poisoned),
+        }
+    }
+}
