@@ -97,3 +97,34 @@ pub(crate) fn io_err(op: &'static str, path: impl Into<PathBuf>, source: io::Err
         },
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn disk_full_and_quota_map_to_insufficient_storage() {
+        for kind in [io::ErrorKind::StorageFull, io::ErrorKind::QuotaExceeded] {
+            let e = io_err("write", "/x", io::Error::from(kind));
+            assert!(
+                matches!(
+                    e,
+                    BlobError::InsufficientStorage {
+                        available: None,
+                        ..
+                    }
+                ),
+                "{e:?}"
+            );
+        }
+        // ENOSPC as the OS reports it.
+        let e = io_err("write", "/x", io::Error::from_raw_os_error(28));
+        assert!(matches!(e, BlobError::InsufficientStorage { .. }), "{e:?}");
+        let e = io_err(
+            "write",
+            "/x",
+            io::Error::from(io::ErrorKind::PermissionDenied),
+        );
+        assert!(matches!(e, BlobError::Io { op: "write", .. }), "{e:?}");
+    }
+}

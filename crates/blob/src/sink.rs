@@ -251,6 +251,14 @@ impl Sink {
         Ok((self.take_job()?, err))
     }
 
+    /// Lets a test move the headroom after the up-front check passed.
+    #[cfg(test)]
+    pub(crate) fn set_min_free(&mut self, min_free: u64) {
+        if let State::Idle(job) = &mut self.state {
+            job.space.min_free = min_free;
+        }
+    }
+
     fn take_job(&mut self) -> Result<Box<Job>> {
         match std::mem::replace(&mut self.state, State::Lost) {
             State::Idle(job) => Ok(job),

@@ -66,6 +66,13 @@ impl BlobWriter {
         }
     }
 
+    #[cfg(test)]
+    fn set_min_free(&mut self, min_free: u64) {
+        match &mut self.inner {
+            WriterInner::Local { sink, .. } => sink.set_min_free(min_free),
+        }
+    }
+
     /// Bytes accepted so far.
     pub fn len(&self) -> u64 {
         match &self.inner {
@@ -126,5 +133,59 @@ impl BlobWriter {
                 .await
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::StoreConfig;
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn headroom_lost_during_a_write_fails_it_and_publishes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = LocalStore::open(StoreConfig {
+            root: dir.path().to_owned(),
+            min_free_bytes: 0,
+        })
+        .await
+        .unwrap();
+        let mut w = store.writer().await.unwrap();
+        // The up-front check passed; now the disk "fills up" for the periodic check.
+        w.set_min_free(u64::MAX / 2);
+        let chunk = vec![7u8; 8 << 20];
+        let mut result = Ok(());
+        for _ in 0..6 {
+            result = w.write(&chunk).await;
+            if result.is_err() {
+                break;
+            }
+        }
+        let result = match result {
+            Ok(()) => w.finish(None, None).await.map(|_| ()),
+            Err(e) => {
+                // A failed writer is unusable; dropping it discards the temp file.
+                drop(w);
+                Err(e)
+            }
+        };
+        assert!(
+            matches!(
+                result,
+                Err(BlobError::InsufficientStorage {
+                    available: Some(_),
+                    ..
+                })
+            ),
+            "{result:?}"
+        );
+        let leftovers: Vec<_> = std::fs::read_dir(dir.path().join("tmp")).unwrap().collect();
+        assert!(leftovers.is_empty(), "temp file left: {leftovers:?}");
+        assert_eq!(
+            std::fs::read_dir(dir.path().join("sha256"))
+                .unwrap()
+                .count(),
+            0
+        );
     }
 }
