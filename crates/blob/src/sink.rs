@@ -7,7 +7,7 @@
 //! policy: callers decide where the file lives and what happens after it is synced.
 
 use std::fs::File;
-use std::io::Write as _;
+use std::io::{self, Write as _};
 use std::path::{Path, PathBuf};
 
 use sha2::{Digest as _, Sha256};
@@ -97,18 +97,41 @@ impl Job {
             self.error = Some(e);
             return;
         }
-        match self.file.write_all(&self.buf) {
-            Ok(()) => {
-                if let Some(h) = &mut self.hasher {
-                    h.update(&self.buf);
-                }
-                self.written += n;
-            }
+        match self.write_and_hash() {
+            Ok(()) => self.written += n,
             Err(e) => {
                 self.hasher = None;
                 self.error = Some(io_err("write", &self.path, e));
             }
         }
+    }
+
+    /// Writes the buffer while a scoped thread hashes it, so a chunk costs the slower of the
+    /// two rather than their sum. Falls back to hashing in line if no thread can be spawned.
+    fn write_and_hash(&mut self) -> io::Result<()> {
+        let (buf, file) = (&self.buf, &mut self.file);
+        let Some(hasher) = self.hasher.as_mut() else {
+            return file.write_all(buf);
+        };
+        let (written, hashed) = std::thread::scope(|s| {
+            let worker = std::thread::Builder::new()
+                .name("blob-hash".into())
+                .spawn_scoped(s, || hasher.update(buf));
+            let written = file.write_all(buf);
+            let hashed = match worker {
+                Ok(handle) => handle
+                    .join()
+                    .map(|()| true)
+                    .map_err(|_| io::Error::other("hash thread panicked")),
+                Err(_) => Ok(false),
+            };
+            (written, hashed)
+        });
+        written?;
+        if !hashed? {
+            hasher.update(buf);
+        }
+        Ok(())
     }
 
     /// `fsync` of the file's data and metadata.

@@ -30,7 +30,8 @@ pub async fn reopen(root: &Path) -> LocalStore {
 
 /// Deterministic, non-repeating bytes (xorshift), so chunk boundaries matter to the hash.
 pub fn data(len: usize, seed: u64) -> Vec<u8> {
-    let mut x = seed | 1;
+    // Mix the seed so that neighbouring seeds give unrelated streams.
+    let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
     (0..len)
         .map(|_| {
             x ^= x << 13;
