@@ -19,6 +19,10 @@ use crate::error::{BlobError, Result, io_err};
 /// one blocking task per MiB rather than per frame.
 pub(crate) const DISPATCH_BYTES: usize = 1 << 20;
 
+/// Buffers at least this large are hashed on a second thread while they are written; for
+/// smaller ones (the tail of a body, small blobs) a thread costs more than it saves.
+const PARALLEL_HASH_BYTES: usize = 256 << 10;
+
 /// Free space is re-checked after this many bytes have been written since the last check.
 const SPACE_CHECK_EVERY: u64 = 32 << 20;
 
@@ -113,6 +117,11 @@ impl Job {
         let Some(hasher) = self.hasher.as_mut() else {
             return file.write_all(buf);
         };
+        if buf.len() < PARALLEL_HASH_BYTES {
+            file.write_all(buf)?;
+            hasher.update(buf);
+            return Ok(());
+        }
         let (written, hashed) = std::thread::scope(|s| {
             let worker = std::thread::Builder::new()
                 .name("blob-hash".into())
@@ -269,8 +278,13 @@ impl Sink {
                 return Ok((job, Some(e)));
             }
         }
+        let poisoned = self.poisoned;
         let job = self.settle().await?;
-        let err = job.error.take();
+        // An error already returned by `write` is gone from the job; say so again here.
+        let err = job
+            .error
+            .take()
+            .or_else(|| poisoned.then_some(BlobError::Poisoned));
         Ok((self.take_job()?, err))
     }
 

@@ -405,3 +405,51 @@ impl UploadFile {
         .await
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::StoreConfig;
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn disk_filling_mid_append_fails_commit_and_keeps_a_consistent_upload() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = LocalStore::open(StoreConfig {
+            root: dir.path().to_owned(),
+            min_free_bytes: 0,
+        })
+        .await
+        .unwrap();
+        let area = store.upload_area();
+        let id = UploadId::new_random();
+        area.create(&id).await.unwrap();
+        let mut f = area.open(&id, 0).await.unwrap();
+        f.sink.set_min_free(u64::MAX / 2);
+        let chunk = vec![3u8; 8 << 20];
+        let mut first_err = None;
+        for _ in 0..6 {
+            if let Err(e) = f.write(&chunk).await {
+                first_err = Some(e);
+                break;
+            }
+        }
+        let commit = f.commit().await;
+        match first_err {
+            // The error surfaced on a write: commit must not pretend all went well.
+            Some(e) => {
+                assert!(matches!(e, BlobError::InsufficientStorage { .. }), "{e:?}");
+                assert!(matches!(commit, Err(BlobError::Poisoned)), "{commit:?}");
+            }
+            None => assert!(
+                matches!(commit, Err(BlobError::InsufficientStorage { .. })),
+                "{commit:?}"
+            ),
+        }
+        // Whatever reached the file is the offset, and finalize hashes exactly that.
+        let offset = area.offset(&id).await.unwrap();
+        assert!(offset < 6 * (8 << 20));
+        let info = area.finalize(&id, None, None).await.unwrap();
+        let expected = Sha256::digest(vec![3u8; offset as usize]);
+        assert_eq!(info.digest, Sha256Digest::from_bytes(expected.into()));
+    }
+}

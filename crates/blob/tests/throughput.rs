@@ -113,7 +113,8 @@ async fn upload_append_finalize(store: &BlobStore, chunk: &[u8]) -> f64 {
 }
 
 /// Finalize after a "restart": the hash state is gone, so the file is re-read (warm cache).
-async fn finalize_rehash(store: &BlobStore, root: &Path, chunk: &[u8]) -> f64 {
+/// Returns wall and CPU seconds of the finalize alone, not of writing the upload first.
+async fn finalize_rehash(store: &BlobStore, root: &Path, chunk: &[u8]) -> (f64, f64) {
     let area = store.uploads();
     let id = UploadId::new_random();
     area.create(&id).await.unwrap();
@@ -123,11 +124,11 @@ async fn finalize_rehash(store: &BlobStore, root: &Path, chunk: &[u8]) -> f64 {
     }
     f.commit().await.unwrap();
     let restarted = common::reopen(root).await.upload_area();
-    let t = Instant::now();
+    let (t, c0) = (Instant::now(), cpu_secs());
     let info = restarted.finalize(&id, None, None).await.unwrap();
-    let secs = t.elapsed().as_secs_f64();
+    let (secs, cpu) = (t.elapsed().as_secs_f64(), cpu_secs() - c0);
     store.delete(&info.digest).await.unwrap();
-    secs
+    (secs, cpu)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -167,16 +168,19 @@ async fn throughput_1gib_in_8mib_chunks() {
     for _ in 0..rounds {
         for case in 0..names.len() {
             let c0 = cpu_secs();
-            let secs = match case {
-                0 => raw_write_fsync(dir.path(), &chunk),
-                1 => sha_in_memory(&chunk),
-                2 => naive_hash_then_write(dir.path(), &chunk),
-                3 => blob_writer(&store, &chunk).await,
-                4 => upload_append_finalize(&store, &chunk).await,
-                _ => finalize_rehash(&store, &root, &chunk).await,
+            let (secs, cpu_used) = match case {
+                0 => (raw_write_fsync(dir.path(), &chunk), None),
+                1 => (sha_in_memory(&chunk), None),
+                2 => (naive_hash_then_write(dir.path(), &chunk), None),
+                3 => (blob_writer(&store, &chunk).await, None),
+                4 => (upload_append_finalize(&store, &chunk).await, None),
+                _ => {
+                    let (secs, cpu) = finalize_rehash(&store, &root, &chunk).await;
+                    (secs, Some(cpu))
+                }
             };
             samples[case].push(secs);
-            cpu[case].push(cpu_secs() - c0);
+            cpu[case].push(cpu_used.unwrap_or_else(|| cpu_secs() - c0));
         }
     }
     println!(

@@ -333,3 +333,31 @@ fn upload_id_parsing_and_display() {
         assert!(bad.parse::<UploadId>().is_err(), "{bad:?} parsed");
     }
 }
+
+#[tokio::test]
+async fn append_refused_for_headroom_changes_nothing() {
+    let (dir, store) = store(0).await;
+    let area = store.uploads();
+    let id = UploadId::new_random();
+    area.create(&id).await.unwrap();
+    let mut f = area.open(&id, 0).await.unwrap();
+    f.write(b"kept").await.unwrap();
+    assert_eq!(f.commit().await.unwrap(), 4);
+    // Make the next open's headroom impossible via a second store with a huge minimum.
+    let strict = blob::LocalStore::open(blob::StoreConfig {
+        root: dir.path().to_owned(),
+        min_free_bytes: u64::MAX / 2,
+    })
+    .await
+    .unwrap()
+    .upload_area();
+    assert!(matches!(
+        strict.open(&id, 4).await,
+        Err(BlobError::InsufficientStorage { .. })
+    ));
+    assert_eq!(
+        area.offset(&id).await.unwrap(),
+        4,
+        "a refused append changes nothing"
+    );
+}
