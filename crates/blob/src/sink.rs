@@ -1,8 +1,9 @@
 //! `Sink`: a file being appended to on the blocking pool while the async caller keeps receiving.
 //!
-//! Bytes are gathered into a buffer of at least [`DISPATCH_BYTES`]; each full buffer is written
-//! and hashed by one `spawn_blocking` task, so hashing never runs on an async worker thread and
-//! the next buffer fills while the previous one is written (one write in flight at most). An
+//! Bytes are gathered into a buffer of at least [`DISPATCH_BYTES`]; each full buffer goes to one
+//! `spawn_blocking` task that writes it while a scoped thread hashes it, so hashing never runs
+//! on an async worker thread, and the next buffer fills while the previous one is written (one
+//! write in flight at most; memory per sink is about twice the larger of chunk and 1 MiB). An
 //! error from a write surfaces on a later call (`write`, `finish`, `into_job`). It owns no path
 //! policy: callers decide where the file lives and what happens after it is synced.
 
