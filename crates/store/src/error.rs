@@ -52,6 +52,18 @@ impl StoreError {
         Self::Invalid(vec![FieldError::new(path, message)])
     }
 
+    /// SQLite's "database is locked"/"busy" past the busy timeout (codes SQLITE_BUSY,
+    /// SQLITE_LOCKED and their extended forms): a transient condition a caller may retry.
+    pub fn is_busy(&self) -> bool {
+        match self {
+            Self::Database(e) => e
+                .as_database_error()
+                .and_then(|d| d.code())
+                .is_some_and(|c| matches!(c.as_ref(), "5" | "6" | "517" | "261" | "262")),
+            _ => false,
+        }
+    }
+
     /// True for a unique-constraint violation reported by either backend.
     pub(crate) fn is_unique_violation(err: &sqlx::Error) -> bool {
         err.as_database_error()

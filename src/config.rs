@@ -1,0 +1,238 @@
+//! Command line and environment: one clap struct, parsed once, validated at start-up.
+//!
+//! Every option is also an environment variable `ORCHESIS_…`; the flag wins over the
+//! variable. `check-config` prints the resolved configuration without starting anything.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+use store::Scope;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "orchesis",
+    version,
+    about = "Archive server for dance and movement arts"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the HTTP API (and, later, embedded workers).
+    Serve(ServeArgs),
+    /// Apply database migrations and exit.
+    Migrate(StoreArgs),
+    /// Validate the configuration, print it (passwords redacted) and exit.
+    CheckConfig(ServeArgs),
+    /// Administrative commands; safe to run while a server uses the same store.
+    Admin {
+        #[command(flatten)]
+        store: StoreArgs,
+        #[command(subcommand)]
+        command: AdminCommand,
+    },
+    /// Run a benchmark suite and print one JSON object per case and line.
+    Bench(BenchArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum AdminCommand {
+    /// API tokens.
+    Token {
+        #[command(subcommand)]
+        command: TokenCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TokenCommand {
+    /// Create a token and print its secret alone on one line (it is shown only once).
+    Create {
+        /// Comma-separated scopes: read, upload, admin (upload includes read; admin includes all).
+        #[arg(long, value_delimiter = ',', required = true)]
+        scope: Vec<Scope>,
+        /// A name to recognise the token by, e.g. the studio that uses it.
+        #[arg(long, default_value = "unnamed")]
+        name: String,
+    },
+    /// List tokens (never their secrets).
+    List,
+    /// Revoke a token by id; it stops working at once.
+    Revoke { id: uuid::Uuid },
+}
+
+/// Where the metadata and blobs live.
+#[derive(Debug, Clone, Args)]
+pub struct StoreArgs {
+    /// Directory for the embedded database, blobs and uploads in flight.
+    #[arg(long, env = "ORCHESIS_DATA_DIR", default_value = "./data")]
+    pub data_dir: PathBuf,
+    /// Database URL: `sqlite://PATH` or `postgres://USER@HOST/DB`. Default: SQLite at
+    /// DATA_DIR/orchesis.db.
+    #[arg(long, env = "ORCHESIS_DATABASE_URL")]
+    pub database_url: Option<String>,
+}
+
+impl StoreArgs {
+    pub fn database_url(&self) -> String {
+        match &self.database_url {
+            Some(url) => url.clone(),
+            None => format!("sqlite://{}", self.data_dir.join("orchesis.db").display()),
+        }
+    }
+
+    pub fn blob_dir(&self) -> PathBuf {
+        self.data_dir.join("blobs")
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    #[command(flatten)]
+    pub store: StoreArgs,
+    /// Address to listen on; port 0 picks a free port.
+    #[arg(long, env = "ORCHESIS_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: SocketAddr,
+    /// Allow reading without a token (for public archives). Writes always need a token.
+    #[arg(long, env = "ORCHESIS_ANONYMOUS_READ")]
+    pub anonymous_read: bool,
+    /// Largest accepted upload, in bytes.
+    #[arg(long, env = "ORCHESIS_MAX_UPLOAD_BYTES", default_value_t = 1 << 40)]
+    pub max_upload_bytes: u64,
+    /// Uploads receiving data at the same time; more get 503 with Retry-After.
+    #[arg(long, env = "ORCHESIS_MAX_CONCURRENT_UPLOADS", default_value_t = 32)]
+    pub max_concurrent_uploads: usize,
+    /// Free disk space to keep on the data disk; uploads that would eat into it get 507.
+    #[arg(long, env = "ORCHESIS_MIN_FREE_BYTES", default_value_t = 1 << 30)]
+    pub min_free_bytes: u64,
+    /// Largest JSON request body, in bytes.
+    #[arg(long, env = "ORCHESIS_JSON_BODY_LIMIT", default_value_t = 1 << 20)]
+    pub json_body_limit: usize,
+    /// Largest body of one tus PATCH or small-file PUT, in bytes.
+    #[arg(long, env = "ORCHESIS_CHUNK_BODY_LIMIT", default_value_t = 256 << 20)]
+    pub chunk_body_limit: usize,
+    /// Hours an unfinished upload is kept before it expires.
+    #[arg(long, env = "ORCHESIS_UPLOAD_EXPIRY_HOURS", default_value_t = 72)]
+    pub upload_expiry_hours: u64,
+    /// Seconds a non-upload request may take before it is answered 408.
+    #[arg(long, env = "ORCHESIS_REQUEST_TIMEOUT_SECS", default_value_t = 30)]
+    pub request_timeout_secs: u64,
+    /// Origins allowed by CORS (comma-separated); `*` allows any. Default: none (same origin).
+    #[arg(long, env = "ORCHESIS_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
+}
+
+impl ServeArgs {
+    /// Checks what clap cannot; returns every problem at once.
+    pub fn validate(&self) -> Result<(), String> {
+        let mut problems = Vec::new();
+        if self.max_concurrent_uploads == 0 {
+            problems.push("--max-concurrent-uploads must be at least 1".to_owned());
+        }
+        if self.json_body_limit < 1024 {
+            problems.push("--json-body-limit must be at least 1024 bytes".to_owned());
+        }
+        if self.chunk_body_limit < 64 * 1024 {
+            problems.push("--chunk-body-limit must be at least 65536 bytes".to_owned());
+        }
+        if self.upload_expiry_hours == 0 {
+            problems.push("--upload-expiry-hours must be at least 1".to_owned());
+        }
+        if self.request_timeout_secs == 0 {
+            problems.push("--request-timeout-secs must be at least 1".to_owned());
+        }
+        for o in &self.cors_origins {
+            if o != "*" && !(o.starts_with("http://") || o.starts_with("https://")) {
+                problems.push(format!(
+                    "CORS origin `{o}` must be `*` or start with http:// or https://"
+                ));
+            }
+        }
+        if let Some(url) = &self.store.database_url
+            && !(url.starts_with("sqlite:")
+                || url.starts_with("postgres://")
+                || url.starts_with("postgresql://"))
+        {
+            problems.push(
+                "--database-url must start with sqlite:, postgres:// or postgresql://".to_owned(),
+            );
+        }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(problems.join("\n"))
+        }
+    }
+
+    pub fn request_timeout(&self) -> Duration {
+        Duration::from_secs(self.request_timeout_secs)
+    }
+
+    pub fn upload_expiry(&self) -> Duration {
+        Duration::from_secs(self.upload_expiry_hours * 3600)
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Suite to run, e.g. `ingest`.
+    pub suite: String,
+    /// Print JSON lines (the only output format; accepted for clarity in scripts).
+    #[arg(long)]
+    pub json: bool,
+    /// Fewer runs and smaller inputs, for smoke tests.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cli_is_well_formed() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn defaults_and_scopes_parse() {
+        let cli = Cli::try_parse_from(["orchesis", "serve"]).unwrap();
+        let Command::Serve(args) = cli.command else {
+            panic!("serve")
+        };
+        assert_eq!(args.listen.to_string(), "127.0.0.1:8080");
+        assert_eq!(args.store.database_url(), "sqlite://./data/orchesis.db");
+        args.validate().unwrap();
+
+        let cli = Cli::try_parse_from([
+            "orchesis",
+            "admin",
+            "token",
+            "create",
+            "--scope",
+            "read,upload",
+        ])
+        .unwrap();
+        let Command::Admin {
+            command:
+                AdminCommand::Token {
+                    command: TokenCommand::Create { scope, .. },
+                },
+            ..
+        } = cli.command
+        else {
+            panic!("token create")
+        };
+        assert_eq!(scope, vec![Scope::Read, Scope::Upload]);
+        assert!(
+            Cli::try_parse_from(["orchesis", "admin", "token", "create", "--scope", "root"])
+                .is_err()
+        );
+    }
+}

@@ -1,0 +1,420 @@
+//! The OpenAPI 3.1 document, generated from the code: record schemas come from the types'
+//! `ToSchema` derives; the CRUD paths are generated per collection, as the router is.
+
+use std::sync::OnceLock;
+
+use store::Entity;
+use store::model::{AssetData, CameraData, PerformerData, SessionData, TakeData, WorkData};
+use utoipa::openapi::path::{HttpMethod, OperationBuilder, ParameterBuilder, ParameterIn};
+use utoipa::openapi::request_body::RequestBodyBuilder;
+use utoipa::openapi::response::ResponseBuilder;
+use utoipa::openapi::schema::{AllOfBuilder, ArrayBuilder, ObjectBuilder, Schema, Type};
+use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+use utoipa::openapi::{
+    ComponentsBuilder, ContentBuilder, InfoBuilder, OpenApi, OpenApiBuilder, Paths, Ref, RefOr,
+    Required,
+};
+use utoipa::{IntoParams, PartialSchema, ToSchema};
+
+use super::error::Problem;
+use super::resources::ListQuery;
+
+fn json_ref(name: &str) -> utoipa::openapi::Content {
+    ContentBuilder::new()
+        .schema(Some(Ref::from_schema_name(name)))
+        .build()
+}
+
+fn problem_response(description: &str) -> utoipa::openapi::Response {
+    ResponseBuilder::new()
+        .description(description)
+        .content("application/problem+json", json_ref("Problem"))
+        .build()
+}
+
+fn id_param(what: &str) -> utoipa::openapi::path::Parameter {
+    ParameterBuilder::new()
+        .name("id")
+        .parameter_in(ParameterIn::Path)
+        .required(Required::True)
+        .description(Some(format!("Id of the {what} (UUID)")))
+        .schema(Some(ObjectBuilder::new().schema_type(Type::String).format(
+            Some(utoipa::openapi::SchemaFormat::KnownFormat(
+                utoipa::openapi::KnownFormat::Uuid,
+            )),
+        )))
+        .build()
+}
+
+/// Paths and schemas of one collection.
+fn collection<T: Entity + ToSchema>(
+    paths: &mut Paths,
+    components: &mut Vec<(String, RefOr<Schema>)>,
+) {
+    let data = T::name().to_string();
+    let record = format!("{}Record", data.trim_end_matches("Data"));
+    let page = format!("{}Page", data.trim_end_matches("Data"));
+    components.push((data.clone(), T::schema()));
+    components.push((
+        record.clone(),
+        AllOfBuilder::new()
+            .item(Ref::from_schema_name("RecordMeta"))
+            .item(Ref::from_schema_name(&data))
+            .into(),
+    ));
+    components.push((
+        page.clone(),
+        ObjectBuilder::new()
+            .property(
+                "items",
+                ArrayBuilder::new().items(Ref::from_schema_name(&record)),
+            )
+            .required("items")
+            .property(
+                "next_cursor",
+                ObjectBuilder::new().schema_type(Type::String),
+            )
+            .into(),
+    ));
+    let base = format!("/api/v1/{}", T::TABLE);
+    let name = T::NAME;
+    let tag = T::TABLE;
+    let ok = |desc: &str, schema: &str| {
+        ResponseBuilder::new()
+            .description(desc)
+            .content("application/json", json_ref(schema))
+            .build()
+    };
+    let body = |desc: &str, media: &str| {
+        Some(
+            RequestBodyBuilder::new()
+                .description(Some(desc))
+                .required(Some(Required::True))
+                .content(media, json_ref(&data))
+                .build(),
+        )
+    };
+    paths.add_path_operation(
+        &base,
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag(tag)
+            .operation_id(Some(format!("list_{}", T::TABLE)))
+            .summary(Some(format!("List {}", T::TABLE)))
+            .parameters(Some(ListQuery::into_params(|| Some(ParameterIn::Query))))
+            .response("200", ok("One page", &page))
+            .response("400", problem_response("Bad filter or cursor"))
+            .response("401", problem_response("No or unknown token")),
+    );
+    paths.add_path_operation(
+        &base,
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag(tag)
+            .operation_id(Some(format!("create_{name}")))
+            .summary(Some(format!("Create a {name} (scope upload)")))
+            .request_body(body("The new record", "application/json"))
+            .response("201", ok("Created; ETag and Location set", &record))
+            .response("400", problem_response("Malformed JSON"))
+            .response("409", problem_response("Conflicts with a stored record"))
+            .response("415", problem_response("Not JSON"))
+            .response(
+                "422",
+                problem_response("Invalid fields, each named by JSON pointer"),
+            ),
+    );
+    let item = format!("{base}/{{id}}");
+    paths.add_path_operation(
+        &item,
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag(tag)
+            .operation_id(Some(format!("get_{name}")))
+            .parameter(id_param(name))
+            .response("200", ok("The record; ETag is its version", &record))
+            .response("404", problem_response("No such record")),
+    );
+    paths.add_path_operation(
+        &item,
+        vec![HttpMethod::Patch],
+        OperationBuilder::new()
+            .tag(tag)
+            .operation_id(Some(format!("update_{name}")))
+            .summary(Some(
+                "JSON merge patch (RFC 7396); If-Match makes it conditional (scope upload)"
+                    .to_owned(),
+            ))
+            .parameter(id_param(name))
+            .request_body(body(
+                "Fields to change; null removes an optional field",
+                "application/merge-patch+json",
+            ))
+            .response("200", ok("Updated", &record))
+            .response(
+                "412",
+                problem_response("If-Match does not match the current version"),
+            )
+            .response("422", problem_response("Invalid fields")),
+    );
+    paths.add_path_operation(
+        &item,
+        vec![HttpMethod::Delete],
+        OperationBuilder::new()
+            .tag(tag)
+            .operation_id(Some(format!("delete_{name}")))
+            .summary(Some(
+                "Delete, with what belongs to it (scope admin)".to_owned(),
+            ))
+            .parameter(id_param(name))
+            .response("204", ResponseBuilder::new().description("Deleted").build())
+            .response("409", problem_response("Still referenced"))
+            .response("412", problem_response("If-Match does not match")),
+    );
+}
+
+fn build() -> OpenApi {
+    let mut paths = Paths::new();
+    let mut schemas: Vec<(String, RefOr<Schema>)> = Vec::new();
+    collection::<PerformerData>(&mut paths, &mut schemas);
+    collection::<WorkData>(&mut paths, &mut schemas);
+    collection::<SessionData>(&mut paths, &mut schemas);
+    collection::<TakeData>(&mut paths, &mut schemas);
+    collection::<CameraData>(&mut paths, &mut schemas);
+    collection::<AssetData>(&mut paths, &mut schemas);
+
+    let octets = |desc: &str| {
+        Some(
+            RequestBodyBuilder::new()
+                .description(Some(desc))
+                .content(
+                    "application/offset+octet-stream",
+                    ContentBuilder::new().build(),
+                )
+                .build(),
+        )
+    };
+    let empty = |desc: &str| ResponseBuilder::new().description(desc).build();
+    paths.add_path_operation(
+        "/api/v1/uploads",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("uploads")
+            .operation_id(Some("tus_create"))
+            .summary(Some("tus 1.0.0 creation (and creation-with-upload)".to_owned()))
+            .description(Some(
+                "Headers: Tus-Resumable: 1.0.0, Upload-Length, Upload-Metadata with `take` (required), `camera`, \
+                 `kind`, `name` or `filename`, `filetype`, `sha256` (hex of the whole file, verified at the end)."
+                    .to_owned(),
+            ))
+            .request_body(octets("Optional first chunk"))
+            .response("201", empty("Created; Location names the upload"))
+            .response("412", problem_response("Missing or unsupported Tus-Resumable"))
+            .response("413", problem_response("Upload-Length above the limit"))
+            .response("422", problem_response("Invalid metadata")),
+    );
+    paths.add_path_operation(
+        "/api/v1/uploads",
+        vec![HttpMethod::Options],
+        OperationBuilder::new()
+            .tag("uploads")
+            .operation_id(Some("tus_options"))
+            .response("204", empty("tus capabilities")),
+    );
+    let upload = "/api/v1/uploads/{id}";
+    paths.add_path_operation(
+        upload,
+        vec![HttpMethod::Head],
+        OperationBuilder::new()
+            .tag("uploads")
+            .operation_id(Some("tus_head"))
+            .parameter(id_param("upload"))
+            .response("200", empty("Upload-Offset = bytes durably stored"))
+            .response("404", problem_response("No such upload"))
+            .response("410", problem_response("Expired")),
+    );
+    paths.add_path_operation(
+        upload,
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("uploads")
+            .operation_id(Some("upload_status"))
+            .parameter(id_param("upload"))
+            .response(
+                "200",
+                ResponseBuilder::new()
+                    .description("The upload and its offset")
+                    .build(),
+            ),
+    );
+    paths.add_path_operation(
+        upload,
+        vec![HttpMethod::Patch],
+        OperationBuilder::new()
+            .tag("uploads")
+            .operation_id(Some("tus_patch"))
+            .summary(Some(
+                "Append at Upload-Offset; optional Upload-Checksum: sha256 <base64>".to_owned(),
+            ))
+            .parameter(id_param("upload"))
+            .request_body(octets("The chunk"))
+            .response(
+                "204",
+                empty("Stored; Upload-Offset is the new offset; Orchesis-Asset-Id once complete"),
+            )
+            .response(
+                "409",
+                problem_response("Wrong offset, or another request is writing"),
+            )
+            .response("410", problem_response("Expired"))
+            .response(
+                "415",
+                problem_response("Not application/offset+octet-stream"),
+            )
+            .response(
+                "460",
+                problem_response("Checksum mismatch; the chunk was discarded"),
+            )
+            .response(
+                "507",
+                problem_response("Disk full; nothing partial became visible"),
+            ),
+    );
+    paths.add_path_operation(
+        upload,
+        vec![HttpMethod::Delete],
+        OperationBuilder::new()
+            .tag("uploads")
+            .operation_id(Some("tus_terminate"))
+            .parameter(id_param("upload"))
+            .response("204", empty("Terminated")),
+    );
+    paths.add_path_operation(
+        "/api/v1/takes/{id}/assets/{name}",
+        vec![HttpMethod::Put],
+        OperationBuilder::new()
+            .tag("uploads")
+            .operation_id(Some("put_asset"))
+            .summary(Some(
+                "Store a small file, verified by Content-Digest (RFC 9530) or X-Checksum-Sha256"
+                    .to_owned(),
+            ))
+            .parameter(id_param("take"))
+            .parameter(
+                ParameterBuilder::new()
+                    .name("name")
+                    .parameter_in(ParameterIn::Path)
+                    .required(Required::True)
+                    .description(Some("Asset name within the take (a plain file name)"))
+                    .schema(Some(ObjectBuilder::new().schema_type(Type::String))),
+            )
+            .response(
+                "201",
+                ResponseBuilder::new()
+                    .description("Stored")
+                    .content("application/json", json_ref("AssetRecord"))
+                    .build(),
+            )
+            .response(
+                "200",
+                ResponseBuilder::new()
+                    .description("Same content already stored")
+                    .content("application/json", json_ref("AssetRecord"))
+                    .build(),
+            )
+            .response(
+                "400",
+                problem_response("Checksum missing, malformed or mismatched; nothing stored"),
+            )
+            .response("409", problem_response("Other content under this name"))
+            .response("507", problem_response("Disk full")),
+    );
+    paths.add_path_operation(
+        "/api/v1/assets/{id}/content",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("assets")
+            .operation_id(Some("download_asset"))
+            .parameter(id_param("asset"))
+            .response("200", empty("The bytes; Repr-Digest carries the SHA-256")),
+    );
+    paths.add_path_operation(
+        "/api/v1/tokens",
+        vec![HttpMethod::Get, HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("tokens")
+            .summary(Some("List or create tokens (scope admin)".to_owned()))
+            .response("200", empty("Tokens")),
+    );
+    paths.add_path_operation(
+        "/api/v1/tokens/{id}/revoke",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("tokens")
+            .parameter(id_param("token"))
+            .response("200", empty("Revoked")),
+    );
+    for (path, what) in [
+        ("/healthz", "Process is up"),
+        ("/readyz", "Database and blob store usable"),
+        ("/metrics", "Prometheus metrics"),
+        ("/api/v1/audit", "Audit log (scope admin)"),
+    ] {
+        paths.add_path_operation(
+            path,
+            vec![HttpMethod::Get],
+            OperationBuilder::new()
+                .tag("operations")
+                .response("200", empty(what)),
+        );
+    }
+
+    let meta = ObjectBuilder::new()
+        .property(
+            "id",
+            ObjectBuilder::new().schema_type(Type::String).format(Some(
+                utoipa::openapi::SchemaFormat::KnownFormat(utoipa::openapi::KnownFormat::Uuid),
+            )),
+        )
+        .property("version", ObjectBuilder::new().schema_type(Type::Integer))
+        .property("created_at", store::model::Timestamp::schema())
+        .property("updated_at", store::model::Timestamp::schema())
+        .required("id")
+        .required("version")
+        .required("created_at")
+        .required("updated_at");
+    let mut components = ComponentsBuilder::new()
+        .schema("RecordMeta", meta)
+        .schema_from::<Problem>()
+        .security_scheme(
+            "bearer",
+            SecurityScheme::Http(Http::new(HttpAuthScheme::Bearer)),
+        );
+    for (name, schema) in schemas {
+        components = components.schema(name, schema);
+    }
+    let mut nested = Vec::new();
+    <Problem as ToSchema>::schemas(&mut nested);
+    <CameraData as ToSchema>::schemas(&mut nested);
+    <AssetData as ToSchema>::schemas(&mut nested);
+    for (name, schema) in nested {
+        components = components.schema(name, schema);
+    }
+    OpenApiBuilder::new()
+        .info(
+            InfoBuilder::new()
+                .title("Orchesis")
+                .version(env!("CARGO_PKG_VERSION"))
+                .description(Some("Archive server for dance and movement arts. Authenticate with `Authorization: Bearer orc_…`.")),
+        )
+        .paths(paths)
+        .components(Some(components.build()))
+        .security(Some(vec![utoipa::openapi::security::SecurityRequirement::new("bearer", Vec::<String>::new())]))
+        .build()
+}
+
+/// The document as JSON, built once.
+pub fn document_json() -> String {
+    static DOC: OnceLock<String> = OnceLock::new();
+    DOC.get_or_init(|| build().to_pretty_json().unwrap_or_else(|_| "{}".to_owned()))
+        .clone()
+}

@@ -1,0 +1,91 @@
+//! Orchesis, the server package: configuration, application state, the HTTP layer and the
+//! run modes. Library crates under `crates/` do the work; this package wires them together.
+
+pub mod bench;
+pub mod config;
+pub mod http;
+pub mod metrics;
+pub mod state;
+
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::net::TcpListener;
+
+pub use http::app;
+use state::{AppState, Settings};
+
+/// Opens the metadata store of `args`, creating the data directory for SQLite, and runs
+/// migrations.
+pub async fn open_store(args: &config::StoreArgs) -> anyhow::Result<store::Store> {
+    if args.database_url.is_none() {
+        std::fs::create_dir_all(&args.data_dir)
+            .with_context(|| format!("creating data directory {}", args.data_dir.display()))?;
+    }
+    let url = args.database_url();
+    let store = store::Store::connect(&url)
+        .await
+        .with_context(|| format!("opening {}", store::redact_url(&url)))?;
+    store.migrate().await.context("running migrations")?;
+    Ok(store)
+}
+
+/// Builds the application state for `serve`.
+pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
+    let store = open_store(&args.store).await?;
+    let blobs = blob::BlobStore::open_local(blob::StoreConfig {
+        root: args.store.blob_dir(),
+        min_free_bytes: args.min_free_bytes,
+    })
+    .await
+    .with_context(|| format!("opening blob store in {}", args.store.blob_dir().display()))?;
+    let stale = blobs
+        .cleanup_tmp()
+        .await
+        .context("cleaning the blob store's temp files")?;
+    if stale > 0 {
+        tracing::info!(
+            files = stale,
+            "removed unfinished blob writes left by an earlier run"
+        );
+    }
+    Ok(AppState {
+        store,
+        blobs,
+        settings: Arc::new(Settings::from_args(args)),
+        metrics: Arc::new(metrics::Metrics::default()),
+        upload_slots: Arc::new(tokio::sync::Semaphore::new(args.max_concurrent_uploads)),
+    })
+}
+
+/// Serves `state` on `listener` until `shutdown` resolves, then finishes requests in flight.
+/// Also sweeps expired uploads every minute.
+pub async fn serve(
+    state: AppState,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let sweeper = {
+        let state = state.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(60));
+            loop {
+                tick.tick().await;
+                match http::uploads::expire_uploads(&state).await {
+                    Ok(0) => {}
+                    Ok(n) => tracing::info!(uploads = n, "removed expired uploads"),
+                    Err(e) => tracing::warn!(error = ?e, "sweeping expired uploads failed"),
+                }
+            }
+        })
+    };
+    let store = state.store.clone();
+    let result = axum::serve(listener, app(state))
+        .with_graceful_shutdown(shutdown)
+        .await;
+    sweeper.abort();
+    store.close().await;
+    result.context("serving HTTP")
+}
