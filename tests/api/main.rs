@@ -1,0 +1,8 @@
+//! Integration tests: one binary that starts the real server on port 0 and talks HTTP.
+
+mod helpers;
+
+mod auth;
+mod bad_input;
+mod resources;
+mod tus;
