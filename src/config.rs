@@ -116,9 +116,9 @@ pub struct ServeArgs {
     /// Largest body of one tus PATCH or small-file PUT, in bytes.
     #[arg(long, env = "ORCHESIS_CHUNK_BODY_LIMIT", default_value_t = 256 << 20)]
     pub chunk_body_limit: usize,
-    /// Hours an unfinished upload is kept before it expires.
-    #[arg(long, env = "ORCHESIS_UPLOAD_EXPIRY_HOURS", default_value_t = 72)]
-    pub upload_expiry_hours: u64,
+    /// Seconds an unfinished upload is kept before it expires (default three days).
+    #[arg(long, env = "ORCHESIS_UPLOAD_EXPIRY_SECS", default_value_t = 72 * 3600)]
+    pub upload_expiry_secs: u64,
     /// Seconds a non-upload request may take before it is answered 408.
     #[arg(long, env = "ORCHESIS_REQUEST_TIMEOUT_SECS", default_value_t = 30)]
     pub request_timeout_secs: u64,
@@ -140,8 +140,8 @@ impl ServeArgs {
         if self.chunk_body_limit < 64 * 1024 {
             problems.push("--chunk-body-limit must be at least 65536 bytes".to_owned());
         }
-        if self.upload_expiry_hours == 0 {
-            problems.push("--upload-expiry-hours must be at least 1".to_owned());
+        if self.upload_expiry_secs == 0 {
+            problems.push("--upload-expiry-secs must be at least 1".to_owned());
         }
         if self.request_timeout_secs == 0 {
             problems.push("--request-timeout-secs must be at least 1".to_owned());
@@ -174,7 +174,7 @@ impl ServeArgs {
     }
 
     pub fn upload_expiry(&self) -> Duration {
-        Duration::from_secs(self.upload_expiry_hours * 3600)
+        Duration::from_secs(self.upload_expiry_secs)
     }
 }
 

@@ -94,7 +94,9 @@ pub fn app(state: AppState) -> Router {
         .method_not_allowed_fallback(method_not_allowed)
         .layer(middleware::from_fn_with_state(state.clone(), track))
         .layer(CompressionLayer::new().gzip(true).br(true).compress_when(compress))
-        .layer(cors(&settings.cors_origins))
+        // Only when configured: tower-http answers every OPTIONS as a CORS preflight,
+        // which would hide tus's own OPTIONS.
+        .layer(tower::util::option_layer(cors(&settings.cors_origins)))
         .layer(SetResponseHeaderLayer::if_not_present(
             header::X_CONTENT_TYPE_OPTIONS,
             HeaderValue::from_static("nosniff"),
@@ -121,9 +123,9 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
-fn cors(origins: &[String]) -> CorsLayer {
+fn cors(origins: &[String]) -> Option<CorsLayer> {
     if origins.is_empty() {
-        return CorsLayer::new();
+        return None;
     }
     let allow = if origins.iter().any(|o| o == "*") {
         AllowOrigin::any()
@@ -151,7 +153,7 @@ fn cors(origins: &[String]) -> CorsLayer {
     .into_iter()
     .map(HeaderName::from_static)
     .collect();
-    CorsLayer::new()
+    let layer = CorsLayer::new()
         .allow_origin(allow)
         .allow_methods([
             Method::GET,
@@ -168,7 +170,8 @@ fn cors(origins: &[String]) -> CorsLayer {
                 .chain([header::AUTHORIZATION, header::CONTENT_TYPE])
                 .collect::<Vec<_>>(),
         )
-        .expose_headers(tus)
+        .expose_headers(tus);
+    Some(layer)
 }
 
 /// Counts requests by route and status and observes latency.

@@ -1,7 +1,6 @@
 //! Test support: a real server on port 0 (in-process), with its own data directory and,
 //! when `ORCHESIS_TEST_POSTGRES_URL` is set, optionally its own PostgreSQL database.
 
-use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use clap::Parser;
@@ -17,7 +16,6 @@ pub enum Backend {
 }
 
 pub struct TestServer {
-    pub addr: SocketAddr,
     pub base: String,
     pub client: reqwest::Client,
     /// A token with the admin scope.
@@ -31,7 +29,9 @@ pub struct TestServer {
 impl TestServer {
     /// Starts a server on SQLite with default settings.
     pub async fn start() -> Self {
-        Self::start_with(Backend::Sqlite, &[]).await.expect("sqlite server starts")
+        Self::start_with(Backend::Sqlite, &[])
+            .await
+            .expect("sqlite server starts")
     }
 
     /// Starts a server with extra `serve` flags. Returns `None` for PostgreSQL when no test
@@ -42,11 +42,22 @@ impl TestServer {
             Backend::Sqlite => None,
             Backend::Postgres => {
                 let url = std::env::var(store::testing::POSTGRES_URL_VAR).ok()?;
-                Some(store::testing::ScratchDb::create(&url).await.expect("scratch database"))
+                Some(
+                    store::testing::ScratchDb::create(&url)
+                        .await
+                        .expect("scratch database"),
+                )
             }
         };
         let dir = data_dir.path().to_str().expect("utf-8 path").to_owned();
-        let mut argv = vec!["orchesis".to_owned(), "serve".into(), "--listen".into(), "127.0.0.1:0".into(), "--data-dir".into(), dir];
+        let mut argv = vec![
+            "orchesis".to_owned(),
+            "serve".into(),
+            "--listen".into(),
+            "127.0.0.1:0".into(),
+            "--data-dir".into(),
+            dir,
+        ];
         if let Some(db) = &scratch {
             argv.push("--database-url".into());
             argv.push(db.url.clone());
@@ -56,14 +67,29 @@ impl TestServer {
             argv.extend(["--min-free-bytes".to_owned(), "0".to_owned()]);
         }
         argv.extend(extra.iter().map(|s| s.to_string()));
-        let Command::Serve(args) = Cli::parse_from(argv).command else { unreachable!() };
+        let Command::Serve(args) = Cli::parse_from(argv).command else {
+            unreachable!()
+        };
         Some(Self::from_args(args, data_dir, scratch).await)
     }
 
-    async fn from_args(args: ServeArgs, data_dir: tempfile::TempDir, scratch: Option<store::testing::ScratchDb>) -> Self {
+    async fn from_args(
+        args: ServeArgs,
+        data_dir: tempfile::TempDir,
+        scratch: Option<store::testing::ScratchDb>,
+    ) -> Self {
         let state = orchesis::build_state(&args).await.expect("state builds");
-        let admin = state.store.create_token("test", "admin", &[store::Scope::Admin]).await.expect("token").secret.expose().to_owned();
-        let listener = tokio::net::TcpListener::bind(args.listen).await.expect("bind");
+        let admin = state
+            .store
+            .create_token("test", "admin", &[store::Scope::Admin])
+            .await
+            .expect("token")
+            .secret
+            .expose()
+            .to_owned();
+        let listener = tokio::net::TcpListener::bind(args.listen)
+            .await
+            .expect("bind");
         let addr = listener.local_addr().expect("addr");
         let (tx, rx) = oneshot::channel::<()>();
         let task = tokio::spawn(async move {
@@ -74,7 +100,6 @@ impl TestServer {
             .expect("server runs");
         });
         Self {
-            addr,
             base: format!("http://{addr}"),
             client: reqwest::Client::new(),
             admin,
@@ -95,24 +120,45 @@ impl TestServer {
 
     /// Creates a token with `scopes` through the API and returns its secret.
     pub async fn token(&self, scopes: &[&str]) -> String {
-        let r = self.post_json("/api/v1/tokens", &json!({"name": "t", "scopes": scopes}), &self.admin).await;
+        let r = self
+            .post_json(
+                "/api/v1/tokens",
+                &json!({"name": "t", "scopes": scopes}),
+                &self.admin,
+            )
+            .await;
         assert_eq!(r.0, 201, "{}", r.1);
         r.1["secret"].as_str().expect("secret").to_owned()
     }
 
     pub async fn post_json(&self, path: &str, body: &Value, token: &str) -> (u16, Value) {
-        let r = self.client.post(self.url(path)).bearer_auth(token).json(body).send().await.expect("request");
+        let r = self
+            .client
+            .post(self.url(path))
+            .bearer_auth(token)
+            .json(body)
+            .send()
+            .await
+            .expect("request");
         status_json(r).await
     }
 
     pub async fn get_json(&self, path: &str, token: &str) -> (u16, Value) {
-        let r = self.client.get(self.url(path)).bearer_auth(token).send().await.expect("request");
+        let r = self
+            .client
+            .get(self.url(path))
+            .bearer_auth(token)
+            .send()
+            .await
+            .expect("request");
         status_json(r).await
     }
 
     /// A session and a take in it; returns the take id.
     pub async fn take(&self) -> String {
-        let (s, session) = self.post_json("/api/v1/sessions", &json!({"title": "s"}), &self.admin).await;
+        let (s, session) = self
+            .post_json("/api/v1/sessions", &json!({"title": "s"}), &self.admin)
+            .await;
         assert_eq!(s, 201, "{session}");
         let body = json!({"session_id": session["id"], "name": "take", "fps": 60.0});
         let (s, take) = self.post_json("/api/v1/takes", &body, &self.admin).await;
@@ -137,7 +183,10 @@ impl TestServer {
 pub async fn status_json(r: reqwest::Response) -> (u16, Value) {
     let status = r.status().as_u16();
     let text = r.text().await.expect("body");
-    (status, serde_json::from_str(&text).unwrap_or(Value::String(text)))
+    (
+        status,
+        serde_json::from_str(&text).unwrap_or(Value::String(text)),
+    )
 }
 
 /// tus `Upload-Metadata` from pairs.
@@ -145,7 +194,12 @@ pub fn tus_metadata(pairs: &[(&str, &str)]) -> String {
     use base64::Engine;
     pairs
         .iter()
-        .map(|(k, v)| format!("{k} {}", base64::engine::general_purpose::STANDARD.encode(v)))
+        .map(|(k, v)| {
+            format!(
+                "{k} {}",
+                base64::engine::general_purpose::STANDARD.encode(v)
+            )
+        })
         .collect::<Vec<_>>()
         .join(",")
 }

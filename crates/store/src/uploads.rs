@@ -230,6 +230,19 @@ impl Store {
         if let Some(asset) = upload.asset_id {
             return self.get(asset).await;
         }
+        // The client's own file name, if it sent one, is kept as metadata.
+        let metadata: String = sqlx::query_scalar("SELECT metadata FROM uploads WHERE id = $1")
+            .bind(id.to_string())
+            .fetch_one(self.pool())
+            .await?;
+        let original_name = serde_json::from_str::<serde_json::Value>(&metadata)
+            .ok()
+            .and_then(|m| {
+                m.get("filename")
+                    .and_then(|f| f.as_str())
+                    .map(str::to_owned)
+            })
+            .filter(|f| !f.is_empty() && f.len() <= 1024 && !f.contains('\0'));
         let data = AssetData {
             take_id: upload.take_id,
             camera_id: upload.camera_id,
@@ -238,7 +251,7 @@ impl Store {
             sha256: sha256.to_owned(),
             media_type: upload.media_type,
             size,
-            original_name: None,
+            original_name,
         };
         let problems = data.validate();
         if !problems.is_empty() {
