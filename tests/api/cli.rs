@@ -1,0 +1,177 @@
+//! The binary's commands, run as child processes: first-start token, admin commands while a
+//! server runs on the same store, migrate and check-config.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use crate::helpers::TestServer;
+
+fn orchesis() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_orchesis"));
+    c.env_remove("ORCHESIS_DATABASE_URL")
+        .env_remove("ORCHESIS_DATA_DIR")
+        .env("ORCHESIS_LOG", "warn");
+    c
+}
+
+fn run(args: &[&str]) -> (bool, String, String) {
+    let out = orchesis().args(args).output().expect("run orchesis");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[tokio::test]
+async fn admin_tokens_while_the_server_runs() {
+    let server = TestServer::start().await;
+    let dir = server.data_path();
+    let dir = dir.to_str().unwrap();
+    let (ok, out, err) = run(&[
+        "admin",
+        "--data-dir",
+        dir,
+        "token",
+        "create",
+        "--scope",
+        "read,upload",
+        "--name",
+        "studio A",
+    ]);
+    assert!(ok, "{err}");
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 1, "the secret alone on one line: {out:?}");
+    let secret = lines[0];
+    assert!(secret.starts_with("orc_"));
+    // The running server accepts it at once.
+    let (s, _) = server.get_json("/api/v1/takes", secret).await;
+    assert_eq!(s, 200);
+    let (s, _) = server
+        .post_json(
+            "/api/v1/performers",
+            &serde_json::json!({"name": "x"}),
+            secret,
+        )
+        .await;
+    assert_eq!(s, 201);
+
+    let (ok, out, _) = run(&["admin", "--data-dir", dir, "token", "list"]);
+    assert!(ok);
+    let row = out
+        .lines()
+        .find(|l| l.ends_with("studio A"))
+        .expect("listed");
+    assert!(
+        row.contains("active") && row.contains("read,upload"),
+        "{row}"
+    );
+    assert!(!out.contains(secret), "list never prints secrets");
+    let id = row.split('\t').next().unwrap();
+    let (ok, _, err) = run(&["admin", "--data-dir", dir, "token", "revoke", id]);
+    assert!(ok, "{err}");
+    let (s, _) = server.get_json("/api/v1/takes", secret).await;
+    assert_eq!(s, 401);
+
+    let (ok, _, err) = run(&[
+        "admin",
+        "--data-dir",
+        dir,
+        "token",
+        "create",
+        "--scope",
+        "root",
+    ]);
+    assert!(!ok);
+    assert!(err.contains("unknown scope"), "{err}");
+    server.stop().await;
+}
+
+#[test]
+fn first_start_prints_one_admin_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path().to_str().unwrap().to_owned();
+    let start = |expect_token: bool| {
+        let mut child = orchesis()
+            .args([
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--data-dir",
+                &dir,
+                "--min-free-bytes",
+                "0",
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut stdout = BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        stdout.read_line(&mut line).unwrap();
+        assert!(
+            line.starts_with("orchesis listening on http://127.0.0.1:"),
+            "{line}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+        child.kill().unwrap();
+        let _ = child.wait();
+        let mut err = String::new();
+        let _ = std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err);
+        let token_lines: Vec<&str> = err
+            .lines()
+            .map(str::trim)
+            .filter(|l| l.starts_with("orc_"))
+            .collect();
+        if expect_token {
+            assert_eq!(token_lines.len(), 1, "{err}");
+            assert!(err.contains("shown only this once"));
+        } else {
+            assert!(token_lines.is_empty(), "no second bootstrap token: {err}");
+        }
+    };
+    start(true);
+    start(false);
+    assert!(std::path::Path::new(&dir).join("orchesis.db").exists());
+}
+
+#[test]
+fn migrate_and_check_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let (ok, out, err) = run(&["migrate", "--data-dir", d]);
+    assert!(ok, "{err}");
+    assert!(out.contains("migrations applied"));
+    let (ok, out, _) = run(&["check-config", "--data-dir", d]);
+    assert!(ok);
+    assert!(out.contains("configuration ok"));
+    let (ok, out, _) = run(&["check-config", "--database-url", "postgres://u:secret@db/x"]);
+    assert!(ok);
+    assert!(
+        out.contains("postgres://u:***@db/x") && !out.contains("secret"),
+        "{out}"
+    );
+    let (ok, _, err) = run(&["check-config", "--database-url", "mysql://x"]);
+    assert!(!ok);
+    assert!(err.contains("--database-url must start with"), "{err}");
+    let (ok, _, err) = run(&[
+        "check-config",
+        "--max-concurrent-uploads",
+        "0",
+        "--cors-origins",
+        "ftp://x",
+    ]);
+    assert!(!ok);
+    assert!(
+        err.contains("--max-concurrent-uploads") && err.contains("ftp://x"),
+        "every problem at once: {err}"
+    );
+    // Environment variables are options too.
+    let out = orchesis()
+        .args(["check-config"])
+        .env("ORCHESIS_LISTEN", "0.0.0.0:9999")
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("listen: 0.0.0.0:9999"));
+}
