@@ -603,13 +603,13 @@ impl Entity for CameraData {
                 ));
             }
         }
-        if !(k[0] > 0.0) {
+        if k[0].is_nan() || k[0] <= 0.0 {
             e.push(FieldError::new(
                 "/intrinsics/0",
                 "focal length fx must be positive",
             ));
         }
-        if !(k[4] > 0.0) {
+        if k[4].is_nan() || k[4] <= 0.0 {
             e.push(FieldError::new(
                 "/intrinsics/4",
                 "focal length fy must be positive",
