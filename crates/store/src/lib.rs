@@ -8,6 +8,7 @@
 
 mod entity;
 mod error;
+pub mod jobs;
 pub mod model;
 pub mod testing;
 mod tokens;

@@ -1,6 +1,7 @@
 //! The store contract: every test runs against SQLite and, when
 //! `ORCHESIS_TEST_POSTGRES_URL` is set, against a fresh PostgreSQL database.
 
+use store::jobs::{JobKind, JobState, NewJob, Progress};
 use store::model::{
     AssetData, AssetKind, CameraData, DistortionModel, PerformerData, RigidPose, SessionData,
     TakeData, WorkData,
@@ -50,6 +51,11 @@ contract!(
     concurrent_writers_never_see_locked,
     audit_log_records_writes,
     migrations_are_idempotent,
+    queue_claims_are_exclusive,
+    queue_lease_expiry_requeues,
+    queue_retries_then_dead_letters,
+    queue_cancel,
+    queue_results_are_idempotent,
 );
 
 fn session(title: &str) -> SessionData {
@@ -749,4 +755,222 @@ async fn audit_log_records_writes(store: Store) {
 async fn migrations_are_idempotent(store: Store) {
     store.migrate().await.unwrap();
     store.ping().await.unwrap();
+}
+
+async fn queue_claims_are_exclusive(store: Store) {
+    for i in 0..60 {
+        store
+            .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({"i": i})))
+            .await
+            .unwrap();
+    }
+    // 8 claimers race; every job is claimed exactly once while its lease is live.
+    let mut tasks = Vec::new();
+    for w in 0..8 {
+        let store = store.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut mine = Vec::new();
+            while let Some(job) = store.claim(&format!("w{w}"), 60_000).await.unwrap() {
+                assert_eq!(job.state, JobState::Running);
+                assert_eq!(job.attempts, 1);
+                mine.push(job.id);
+            }
+            mine
+        }));
+    }
+    let mut all = Vec::new();
+    for t in tasks {
+        all.extend(t.await.unwrap());
+    }
+    let n = all.len();
+    all.sort();
+    all.dedup();
+    assert_eq!((n, all.len()), (60, 60), "no job claimed twice");
+    assert!(store.claim("late", 60_000).await.unwrap().is_none());
+}
+
+async fn queue_lease_expiry_requeues(store: Store) {
+    let job = store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({})))
+        .await
+        .unwrap();
+    let claimed = store.claim("crashed-worker", 50).await.unwrap().unwrap();
+    assert_eq!(claimed.id, job.id);
+    // While the lease is live nothing is re-queued and nobody else gets the job.
+    assert_eq!(store.requeue_expired().await.unwrap(), 0);
+    assert!(store.claim("other", 60_000).await.unwrap().is_none());
+    tokio::time::sleep(std::time::Duration::from_millis(80)).await;
+    assert_eq!(store.requeue_expired().await.unwrap(), 1);
+    // The crashed worker can neither heartbeat nor complete any more.
+    assert!(
+        !store
+            .heartbeat(job.id, "crashed-worker", 1000, &Progress::default())
+            .await
+            .unwrap()
+    );
+    let again = store.claim("other", 60_000).await.unwrap().unwrap();
+    assert_eq!((again.id, again.attempts), (job.id, 2));
+    assert!(
+        !store
+            .complete(job.id, "crashed-worker", &serde_json::json!(1))
+            .await
+            .unwrap()
+    );
+    let progress = Progress {
+        done: 5,
+        total: 10,
+        stage: Some("frames".into()),
+        message: None,
+    };
+    assert!(
+        store
+            .heartbeat(job.id, "other", 60_000, &progress)
+            .await
+            .unwrap()
+    );
+    assert_eq!(store.get_job(job.id).await.unwrap().progress, progress);
+    assert!(
+        store
+            .complete(job.id, "other", &serde_json::json!(2))
+            .await
+            .unwrap()
+    );
+    assert_eq!(
+        store.get_job(job.id).await.unwrap().state,
+        JobState::Succeeded
+    );
+}
+
+async fn queue_retries_then_dead_letters(store: Store) {
+    let mut new = NewJob::new(JobKind::Noop, serde_json::json!({"panic": true}));
+    new.max_attempts = 3;
+    let job = store.enqueue("t", new).await.unwrap();
+    let mut delays = Vec::new();
+    for attempt in 1..=3 {
+        let claimed = store.claim("w", 60_000).await.unwrap().expect("claimable");
+        assert_eq!(claimed.attempts, attempt);
+        let before = store::now_ms();
+        let state = store
+            .fail(job.id, "w", &format!("boom {attempt}"), 0.0)
+            .await
+            .unwrap()
+            .unwrap();
+        let j = store.get_job(job.id).await.unwrap();
+        if attempt < 3 {
+            assert_eq!(state, JobState::Queued);
+            delays.push(j.run_after.0 - before);
+            // Not claimable before its backoff has passed.
+            assert!(store.claim("w", 60_000).await.unwrap().is_none());
+            sqlx_free_make_runnable(&store, job.id).await;
+        } else {
+            assert_eq!(state, JobState::Dead);
+            assert_eq!(j.last_error.as_deref(), Some("boom 3"));
+            assert!(j.finished_at.is_some());
+        }
+    }
+    // Equal jitter with zero randomness: half of 1 s, then half of 2 s.
+    assert!((450..=600).contains(&delays[0]), "{delays:?}");
+    assert!((950..=1100).contains(&delays[1]), "{delays:?}");
+    assert!(
+        store.claim("w", 60_000).await.unwrap().is_none(),
+        "dead jobs stay dead"
+    );
+}
+
+/// Tests cannot wait out real backoffs; re-enqueueing is not the same job, so instead fail
+/// with the job's own API and then move time: here we simply wait for the shortest backoff.
+async fn sqlx_free_make_runnable(store: &Store, id: uuid::Uuid) {
+    loop {
+        let j = store.get_job(id).await.unwrap();
+        if j.run_after.0 <= store::now_ms() {
+            return;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}
+
+async fn queue_cancel(store: Store) {
+    let queued = store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({"n": 1})))
+        .await
+        .unwrap();
+    let cancelled = store.cancel_job("t", queued.id).await.unwrap();
+    assert_eq!(cancelled.state, JobState::Cancelled);
+    assert!(store.claim("w", 60_000).await.unwrap().is_none());
+    let running = store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({"n": 2})))
+        .await
+        .unwrap();
+    store.claim("w", 60_000).await.unwrap().unwrap();
+    store.cancel_job("t", running.id).await.unwrap();
+    // The worker learns at its next heartbeat, and cannot complete it.
+    assert!(
+        !store
+            .heartbeat(running.id, "w", 60_000, &Progress::default())
+            .await
+            .unwrap()
+    );
+    assert!(
+        !store
+            .complete(running.id, "w", &serde_json::json!(null))
+            .await
+            .unwrap()
+    );
+    assert_eq!(
+        store.get_job(running.id).await.unwrap().state,
+        JobState::Cancelled
+    );
+    // Cancelling is idempotent; a finished job cannot be cancelled.
+    store.cancel_job("t", running.id).await.unwrap();
+    let done = store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({"n": 3})))
+        .await
+        .unwrap();
+    store.claim("w", 60_000).await.unwrap().unwrap();
+    store
+        .complete(done.id, "w", &serde_json::json!(1))
+        .await
+        .unwrap();
+    assert!(matches!(
+        store.cancel_job("t", done.id).await,
+        Err(StoreError::Conflict(_))
+    ));
+}
+
+async fn queue_results_are_idempotent(store: Store) {
+    let new = NewJob {
+        inputs: vec!["a".repeat(64)],
+        ..NewJob::new(JobKind::Noop, serde_json::json!({"x": 1}))
+    };
+    // A duplicate submission and a re-run after a crash land on one result row.
+    let first = store.enqueue("t", new.clone()).await.unwrap();
+    let dup = store.enqueue("t", new.clone()).await.unwrap();
+    assert_eq!(first.result_key, dup.result_key);
+    for id in [first.id, dup.id] {
+        let job = store.claim("w", 60_000).await.unwrap().unwrap();
+        assert_eq!(job.id, id);
+        store
+            .complete(id, "w", &serde_json::json!({"from": id.to_string()}))
+            .await
+            .unwrap();
+    }
+    // A worker that lost its lease and finishes late writes the same key again, not a new row.
+    store
+        .complete(first.id, "stale", &serde_json::json!({"from": "stale"}))
+        .await
+        .unwrap();
+    let (_, results) = store.job_counts().await.unwrap();
+    assert_eq!(results, 1);
+    assert!(store.job_result(&first.result_key).await.unwrap().is_some());
+    let other = store
+        .enqueue(
+            "t",
+            NewJob {
+                algorithm_version: 2,
+                ..new
+            },
+        )
+        .await
+        .unwrap();
+    assert_ne!(other.result_key, first.result_key);
 }

@@ -1,0 +1,543 @@
+//! The durable job queue: jobs are rows, claimed under a lease renewed by heartbeat.
+//!
+//! A claim is one statement: on PostgreSQL `UPDATE … WHERE id = (SELECT … FOR UPDATE SKIP
+//! LOCKED LIMIT 1) RETURNING …`; on SQLite the same statement without the locking clause,
+//! inside `BEGIN IMMEDIATE` (SQLite has one writer, so the claim is exclusive). No
+//! transaction is held while a job computes. A job whose lease expires goes back to
+//! `queued` (its worker is presumed dead); after `max_attempts` it is `dead`, keeping its
+//! last error. Results are keyed by (kind, input hashes, parameters, algorithm version), so a
+//! re-run writes the same result row again rather than a second one.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use sqlx::Row;
+use utoipa::ToSchema;
+use uuid::Uuid;
+
+use crate::model::Timestamp;
+use crate::{Backend, Store, StoreError, now_ms};
+
+/// What a job does. A closed set: the worker dispatches on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobKind {
+    /// Import a mocap file into a motion.
+    Import,
+    /// Estimate 3D pose from multi-view video.
+    Estimate,
+    /// Generate Labanotation from a motion.
+    Notate,
+    /// Build an export file.
+    Export,
+    /// Does nothing but sleep, fail or panic as asked: for tests and benchmarks.
+    Noop,
+}
+
+/// Where a job is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobState {
+    Queued,
+    Running,
+    Succeeded,
+    /// Failed for good without retries (reserved for errors no retry can fix).
+    Failed,
+    /// Failed `max_attempts` times; its last error is kept.
+    Dead,
+    Cancelled,
+}
+
+macro_rules! text_enum {
+    ($t:ty { $($v:ident => $s:literal),* $(,)? }) => {
+        impl fmt::Display for $t {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(match self { $(Self::$v => $s),* })
+            }
+        }
+        impl FromStr for $t {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s {
+                    $($s => Ok(Self::$v),)*
+                    other => Err(format!("unknown {} `{other}`", stringify!($t))),
+                }
+            }
+        }
+    };
+}
+text_enum!(JobKind { Import => "import", Estimate => "estimate", Notate => "notate", Export => "export", Noop => "noop" });
+text_enum!(JobState {
+    Queued => "queued", Running => "running", Succeeded => "succeeded", Failed => "failed", Dead => "dead",
+    Cancelled => "cancelled",
+});
+
+/// A job to enqueue.
+#[derive(Debug, Clone)]
+pub struct NewJob {
+    pub kind: JobKind,
+    pub params: serde_json::Value,
+    /// Content hashes (or ids) of the inputs, in a meaningful order.
+    pub inputs: Vec<String>,
+    /// Higher runs first.
+    pub priority: i64,
+    pub max_attempts: i64,
+    /// Version of the algorithm that will compute the result; part of the result key.
+    pub algorithm_version: u32,
+}
+
+impl NewJob {
+    pub fn new(kind: JobKind, params: serde_json::Value) -> Self {
+        Self {
+            kind,
+            params,
+            inputs: Vec::new(),
+            priority: 0,
+            max_attempts: 5,
+            algorithm_version: 1,
+        }
+    }
+
+    /// The key the job's result is stored under: SHA-256 over kind, inputs, parameters and
+    /// algorithm version (`serde_json` maps are ordered, so equal parameters hash equally).
+    pub fn result_key(&self) -> String {
+        let canonical = serde_json::json!([
+            self.kind.to_string(),
+            self.inputs,
+            self.params,
+            self.algorithm_version
+        ]);
+        hex::encode(Sha256::digest(canonical.to_string().as_bytes()))
+    }
+}
+
+/// Progress a job reports while it runs.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, ToSchema)]
+pub struct Progress {
+    pub done: i64,
+    pub total: i64,
+    pub stage: Option<String>,
+    pub message: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Job {
+    pub id: Uuid,
+    pub kind: JobKind,
+    #[schema(value_type = Object)]
+    pub params: serde_json::Value,
+    pub inputs: Vec<String>,
+    pub result_key: String,
+    pub state: JobState,
+    pub priority: i64,
+    pub attempts: i64,
+    pub max_attempts: i64,
+    pub run_after: Timestamp,
+    pub lease_owner: Option<String>,
+    pub lease_expires_at: Option<Timestamp>,
+    pub progress: Progress,
+    pub last_error: Option<String>,
+    pub created_at: Timestamp,
+    pub updated_at: Timestamp,
+    pub finished_at: Option<Timestamp>,
+}
+
+const JOB_COLUMNS: &str = "id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
+    run_after_ms, lease_owner, lease_expires_ms, progress_done, progress_total, progress_stage, progress_message, \
+    last_error, created_ms, updated_ms, finished_ms";
+
+fn corrupt(detail: impl fmt::Display) -> StoreError {
+    StoreError::Corrupt {
+        table: "jobs",
+        detail: detail.to_string(),
+    }
+}
+
+fn job_from_row(row: &sqlx::any::AnyRow) -> Result<Job, StoreError> {
+    let text = |c: &str| row.try_get::<String, _>(c);
+    Ok(Job {
+        id: Uuid::parse_str(&text("id")?).map_err(corrupt)?,
+        kind: text("kind")?.parse().map_err(corrupt)?,
+        params: serde_json::from_str(&text("params")?).map_err(corrupt)?,
+        inputs: serde_json::from_str(&text("inputs")?).map_err(corrupt)?,
+        result_key: text("result_key")?,
+        state: text("state")?.parse().map_err(corrupt)?,
+        priority: row.try_get("priority")?,
+        attempts: row.try_get("attempts")?,
+        max_attempts: row.try_get("max_attempts")?,
+        run_after: Timestamp(row.try_get("run_after_ms")?),
+        lease_owner: row.try_get("lease_owner")?,
+        lease_expires_at: row
+            .try_get::<Option<i64>, _>("lease_expires_ms")?
+            .map(Timestamp),
+        progress: Progress {
+            done: row.try_get("progress_done")?,
+            total: row.try_get("progress_total")?,
+            stage: row.try_get("progress_stage")?,
+            message: row.try_get("progress_message")?,
+        },
+        last_error: row.try_get("last_error")?,
+        created_at: Timestamp(row.try_get("created_ms")?),
+        updated_at: Timestamp(row.try_get("updated_ms")?),
+        finished_at: row.try_get::<Option<i64>, _>("finished_ms")?.map(Timestamp),
+    })
+}
+
+/// Retry delay after the `attempt`-th failure (1-based): exponential from `base_ms`, capped
+/// at `max_ms`, with "equal jitter" — half fixed, half scaled by `unit_random` ∈ [0, 1) —
+/// so retries of many jobs that failed together spread out.
+pub fn backoff_delay_ms(attempt: i64, base_ms: i64, max_ms: i64, unit_random: f64) -> i64 {
+    let exp = base_ms.saturating_mul(1_i64 << attempt.clamp(1, 40).saturating_sub(1).min(40));
+    let capped = exp.min(max_ms).max(0);
+    let half = capped / 2;
+    half + (half as f64 * unit_random.clamp(0.0, 1.0)) as i64
+}
+
+/// Base and cap of the retry backoff.
+pub const BACKOFF_BASE_MS: i64 = 1_000;
+pub const BACKOFF_MAX_MS: i64 = 10 * 60_000;
+
+impl Store {
+    /// Adds a job to the queue.
+    pub async fn enqueue(&self, actor: &str, new: NewJob) -> Result<Job, StoreError> {
+        if new.max_attempts < 1 || new.max_attempts > 100 {
+            return Err(StoreError::invalid(
+                "/max_attempts",
+                "must be between 1 and 100",
+            ));
+        }
+        let id = Uuid::now_v7();
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        sqlx::query(
+            "INSERT INTO jobs (id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
+             run_after_ms, progress_done, progress_total, created_ms, updated_ms) \
+             VALUES ($1, $2, $3, $4, $5, 'queued', $6, 0, $7, $8, 0, 0, $9, $10)",
+        )
+        .bind(id.to_string())
+        .bind(new.kind.to_string())
+        .bind(new.params.to_string())
+        .bind(serde_json::to_string(&new.inputs).unwrap_or_else(|_| "[]".into()))
+        .bind(new.result_key())
+        .bind(new.priority)
+        .bind(new.max_attempts)
+        .bind(now)
+        .bind(now)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        Self::audit(&mut tx, actor, "create", "job", &id.to_string()).await?;
+        tx.commit().await?;
+        self.get_job(id).await
+    }
+
+    pub async fn get_job(&self, id: Uuid) -> Result<Job, StoreError> {
+        let row = sqlx::query(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1"))
+            .bind(id.to_string())
+            .fetch_optional(self.pool())
+            .await?;
+        match row {
+            Some(r) => job_from_row(&r),
+            None => Err(StoreError::NotFound {
+                entity: "job",
+                id: id.to_string(),
+            }),
+        }
+    }
+
+    /// Jobs in creation order after `cursor`, optionally in one state.
+    pub async fn list_jobs(
+        &self,
+        state: Option<JobState>,
+        cursor: Option<Uuid>,
+        limit: u32,
+    ) -> Result<Vec<Job>, StoreError> {
+        let rows = sqlx::query(&format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE ($1 = '' OR state = $1) AND id > $2 ORDER BY id LIMIT $3"
+        ))
+        .bind(state.map(|s| s.to_string()).unwrap_or_default())
+        .bind(cursor.map(|c| c.to_string()).unwrap_or_default())
+        .bind(i64::from(limit.clamp(1, 1000)))
+        .fetch_all(self.pool())
+        .await?;
+        rows.iter().map(job_from_row).collect()
+    }
+
+    /// Claims the next runnable job for `owner` with a lease of `lease_ms`, if any.
+    pub async fn claim(&self, owner: &str, lease_ms: i64) -> Result<Option<Job>, StoreError> {
+        let now = now_ms();
+        let lock = match self.backend() {
+            Backend::Postgres => "FOR UPDATE SKIP LOCKED",
+            Backend::Sqlite => "",
+        };
+        let sql = format!(
+            "UPDATE jobs SET state = 'running', lease_owner = $1, lease_expires_ms = $2, heartbeat_ms = $3, \
+             attempts = attempts + 1, updated_ms = $4 \
+             WHERE state = 'queued' AND id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
+             ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
+        );
+        let mut tx = self.begin_write().await?;
+        let row = sqlx::query(&sql)
+            .bind(owner)
+            .bind(now + lease_ms)
+            .bind(now)
+            .bind(now)
+            .bind(now)
+            .fetch_optional(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        row.as_ref().map(job_from_row).transpose()
+    }
+
+    /// Renews `owner`'s lease and records progress. `false` means the lease is gone (it
+    /// expired and the job was re-queued or claimed by another worker, or the job was
+    /// cancelled): the worker must stop and not report a result.
+    pub async fn heartbeat(
+        &self,
+        id: Uuid,
+        owner: &str,
+        lease_ms: i64,
+        progress: &Progress,
+    ) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET lease_expires_ms = $1, heartbeat_ms = $2, progress_done = $3, progress_total = $4, \
+             progress_stage = $5, progress_message = $6, updated_ms = $7 \
+             WHERE id = $8 AND lease_owner = $9 AND state = 'running'",
+        )
+        .bind(now + lease_ms)
+        .bind(now)
+        .bind(progress.done)
+        .bind(progress.total)
+        .bind(progress.stage.clone())
+        .bind(progress.message.clone())
+        .bind(now)
+        .bind(id.to_string())
+        .bind(owner)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok(n == 1)
+    }
+
+    /// Stores the result under the job's result key and marks the job succeeded, in one
+    /// transaction. The result row is written whether or not the lease is still held (a
+    /// result is a pure function of its key, so a late duplicate is the same result); the
+    /// job is marked succeeded only by the lease holder. Returns whether it was.
+    pub async fn complete(
+        &self,
+        id: Uuid,
+        owner: &str,
+        result: &serde_json::Value,
+    ) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let row: Option<(String, String)> =
+            sqlx::query_as("SELECT result_key, kind FROM jobs WHERE id = $1")
+                .bind(id.to_string())
+                .fetch_optional(&mut *tx)
+                .await?;
+        let Some((key, kind)) = row else {
+            return Err(StoreError::NotFound {
+                entity: "job",
+                id: id.to_string(),
+            });
+        };
+        sqlx::query(
+            "INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) VALUES ($1, $2, $3, $4, $5, $6) \
+             ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, updated_ms = excluded.updated_ms",
+        )
+        .bind(&key)
+        .bind(&kind)
+        .bind(id.to_string())
+        .bind(result.to_string())
+        .bind(now)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
+             finished_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id.to_string())
+        .bind(owner)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok(n == 1)
+    }
+
+    /// Records a failed attempt: back to `queued` after a backoff, or `dead` once the job has
+    /// used its attempts. `unit_random` ∈ [0, 1) drives the jitter. Returns the new state, or
+    /// `None` if `owner` no longer held the lease.
+    pub async fn fail(
+        &self,
+        id: Uuid,
+        owner: &str,
+        error: &str,
+        unit_random: f64,
+    ) -> Result<Option<JobState>, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let row: Option<(i64, i64)> = sqlx::query_as(
+            "SELECT attempts, max_attempts FROM jobs WHERE id = $1 AND lease_owner = $2 AND state = 'running'",
+        )
+        .bind(id.to_string())
+        .bind(owner)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some((attempts, max_attempts)) = row else {
+            return Ok(None);
+        };
+        let error: String = error.chars().take(4000).collect();
+        let state = if attempts >= max_attempts {
+            JobState::Dead
+        } else {
+            JobState::Queued
+        };
+        let run_after =
+            now + backoff_delay_ms(attempts, BACKOFF_BASE_MS, BACKOFF_MAX_MS, unit_random);
+        sqlx::query(
+            "UPDATE jobs SET state = $1, last_error = $2, run_after_ms = $3, lease_owner = NULL, lease_expires_ms = NULL, \
+             finished_ms = $4, updated_ms = $5 WHERE id = $6",
+        )
+        .bind(state.to_string())
+        .bind(error)
+        .bind(run_after)
+        .bind((state == JobState::Dead).then_some(now))
+        .bind(now)
+        .bind(id.to_string())
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Some(state))
+    }
+
+    /// Returns jobs whose lease expired to the queue (or to `dead` when their attempts are
+    /// used up, keeping their last error). Returns how many were touched.
+    pub async fn requeue_expired(&self) -> Result<u64, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET state = CASE WHEN attempts >= max_attempts THEN 'dead' ELSE 'queued' END, \
+             last_error = COALESCE(last_error, 'the worker stopped renewing its lease'), \
+             lease_owner = NULL, lease_expires_ms = NULL, run_after_ms = $1, updated_ms = $2, \
+             finished_ms = CASE WHEN attempts >= max_attempts THEN $3 ELSE NULL END \
+             WHERE state = 'running' AND lease_expires_ms < $4",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(now)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok(n)
+    }
+
+    /// Cancels a job that has not finished. A running job's worker learns of it at its next
+    /// heartbeat.
+    pub async fn cancel_job(&self, actor: &str, id: Uuid) -> Result<Job, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_expires_ms = NULL, finished_ms = $1, \
+             updated_ms = $2 WHERE id = $3 AND state IN ('queued', 'running')",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id.to_string())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if n == 1 {
+            Self::audit(&mut tx, actor, "cancel", "job", &id.to_string()).await?;
+        }
+        tx.commit().await?;
+        let job = self.get_job(id).await?;
+        if n == 0 && job.state != JobState::Cancelled {
+            return Err(StoreError::Conflict(format!(
+                "job {id} has already finished ({})",
+                job.state
+            )));
+        }
+        Ok(job)
+    }
+
+    /// The result stored under `key`, if any.
+    pub async fn job_result(&self, key: &str) -> Result<Option<serde_json::Value>, StoreError> {
+        let data: Option<String> =
+            sqlx::query_scalar("SELECT data FROM job_results WHERE key = $1")
+                .bind(key)
+                .fetch_optional(self.pool())
+                .await?;
+        data.map(|d| serde_json::from_str(&d).map_err(corrupt))
+            .transpose()
+    }
+
+    /// Number of jobs per state, and the number of result rows (for tests and metrics).
+    pub async fn job_counts(&self) -> Result<(Vec<(JobState, i64)>, i64), StoreError> {
+        let rows: Vec<(String, i64)> =
+            sqlx::query_as("SELECT state, COUNT(*) FROM jobs GROUP BY state ORDER BY state")
+                .fetch_all(self.pool())
+                .await?;
+        let results: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM job_results")
+            .fetch_one(self.pool())
+            .await?;
+        let states = rows
+            .into_iter()
+            .map(|(s, n)| s.parse().map(|s| (s, n)).map_err(corrupt))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok((states, results))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_grows_caps_and_jitters() {
+        assert_eq!(backoff_delay_ms(1, 1000, 600_000, 0.0), 500);
+        assert_eq!(backoff_delay_ms(1, 1000, 600_000, 0.999_999), 999);
+        assert_eq!(backoff_delay_ms(3, 1000, 600_000, 0.0), 2000);
+        assert_eq!(backoff_delay_ms(30, 1000, 600_000, 0.0), 300_000);
+        assert_eq!(backoff_delay_ms(64, 1000, 600_000, 1.0), 600_000);
+    }
+
+    #[test]
+    fn result_keys_depend_on_every_part() {
+        let a = NewJob {
+            inputs: vec!["x".into()],
+            ..NewJob::new(JobKind::Noop, serde_json::json!({"a": 1, "b": 2}))
+        };
+        let same = NewJob {
+            inputs: vec!["x".into()],
+            ..NewJob::new(JobKind::Noop, serde_json::json!({"b": 2, "a": 1}))
+        };
+        assert_eq!(a.result_key(), same.result_key());
+        let other_version = NewJob {
+            algorithm_version: 2,
+            ..a.clone()
+        };
+        assert_ne!(a.result_key(), other_version.result_key());
+        let other_input = NewJob {
+            inputs: vec!["y".into()],
+            ..a.clone()
+        };
+        assert_ne!(a.result_key(), other_input.result_key());
+        let other_kind = NewJob {
+            kind: JobKind::Export,
+            ..a.clone()
+        };
+        assert_ne!(a.result_key(), other_kind.result_key());
+    }
+}
