@@ -13,7 +13,7 @@ mod frame;
 mod model;
 mod skeleton;
 
-pub use canonical::{CanonicalJoint, HUMANEVA_15, JointNaming};
+pub use canonical::{CanonicalJoint, HUMANEVA_15, JointNaming, KINECT_V2_NAMES};
 pub use frame::{Axes, SourceFrame};
 pub use model::{Motion, MotionData};
 pub use skeleton::{Channel, Joint, Skeleton};

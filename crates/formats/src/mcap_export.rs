@@ -1,0 +1,1 @@
+//! mcap_export
