@@ -10,11 +10,13 @@ pub mod bvh;
 pub mod c3d;
 pub mod calibration;
 mod error;
+pub mod foxglove;
 pub mod json;
 pub mod keypoints;
 pub mod kinect;
 pub mod mcap_export;
 mod num;
+pub mod synth;
 pub mod trc;
 
 pub use error::{Error, Imported, Result};
