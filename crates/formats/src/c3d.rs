@@ -207,17 +207,15 @@ fn parse_parameters(bytes: &[u8], p: Processor) -> Result<BTreeMap<String, Param
     let mut params: Vec<(i8, String, ParamData)> = Vec::new();
     let mut pos = 4usize;
     let get = |from: usize, n: usize| -> Result<&[u8]> {
-        bytes
-            .get(from..from.checked_add(n).unwrap_or(usize::MAX))
-            .ok_or_else(|| {
-                bin(
-                    base + from,
-                    format!(
-                        "parameter record runs past the parameter section ({} bytes)",
-                        bytes.len()
-                    ),
-                )
-            })
+        bytes.get(from..from.saturating_add(n)).ok_or_else(|| {
+            bin(
+                base + from,
+                format!(
+                    "parameter record runs past the parameter section ({} bytes)",
+                    bytes.len()
+                ),
+            )
+        })
     };
     while pos + 2 <= bytes.len() {
         let head = get(pos, 2)?;
@@ -664,11 +662,23 @@ pub struct C3dSpec {
     pub units: String,
     /// `frames × labels.len()` positions in `units`; NaN = invalid sample.
     pub positions: Vec<[f32; 3]>,
-    /// Analog channels: labels, samples per point frame, values (`frames × samples × channels`, scaled),
-    /// and per-channel scale (integer storage stores `value / (scale × gen_scale)`).
-    pub analog: Option<(Vec<String>, usize, Vec<f32>, Vec<f32>)>,
+    /// Analog channels.
+    pub analog: Option<AnalogSpec>,
     /// Events (label, context, seconds).
     pub events: Vec<(String, String, f32)>,
+}
+
+/// Analog channels for [`write`].
+#[derive(Debug, Clone)]
+pub struct AnalogSpec {
+    /// Channel labels.
+    pub labels: Vec<String>,
+    /// Analog samples per point frame.
+    pub samples_per_frame: usize,
+    /// Scaled values, `frames × samples × channels`.
+    pub values: Vec<f32>,
+    /// Per-channel ANALOG:SCALE (storage holds `value / scale`).
+    pub scale: Vec<f32>,
 }
 
 struct ParamWriter {
@@ -731,7 +741,7 @@ impl ParamWriter {
 pub fn write<W: Write>(mut w: W, spec: &C3dSpec) -> Result<()> {
     let p = spec.processor;
     let n = spec.labels.len();
-    if n > 255 || n == 0 || spec.positions.len() % n != 0 {
+    if n > 255 || n == 0 || !spec.positions.len().is_multiple_of(n) {
         return Err(Error::Unsupported {
             format: FORMAT,
             reason: "1–255 labels and frames × labels positions".into(),
@@ -745,7 +755,12 @@ pub fn write<W: Write>(mut w: W, spec: &C3dSpec) -> Result<()> {
         });
     }
     let (a_labels, spf, a_values, a_scale) = match &spec.analog {
-        Some((l, s, v, sc)) => (l.clone(), *s, v.clone(), sc.clone()),
+        Some(a) => (
+            a.labels.clone(),
+            a.samples_per_frame,
+            a.values.clone(),
+            a.scale.clone(),
+        ),
         None => (vec![], 0, vec![], vec![]),
     };
     let nch = a_labels.len();
@@ -874,12 +889,12 @@ mod tests {
                 }
             })
             .collect();
-        let analog = (
-            vec!["Fz".into(), "Fx".into()],
-            4,
-            (0..frames * 8).map(|i| i as f32 * 0.5).collect(),
-            vec![0.5, 0.25],
-        );
+        let analog = AnalogSpec {
+            labels: vec!["Fz".into(), "Fx".into()],
+            samples_per_frame: 4,
+            values: (0..frames * 8).map(|i| i as f32 * 0.5).collect(),
+            scale: vec![0.5, 0.25],
+        };
         C3dSpec {
             processor,
             float_storage,

@@ -1,1 +1,277 @@
-//! calibration
+//! Camera calibration files: Pose2Sim TOML (`[cam_NN]` sections) and OpenCV FileStorage JSON
+//! (`camera_matrix`, `dist_coeffs`, `R` or `rvec`, `T` or `tvec`).
+//!
+//! Conventions (both formats, stated once): extrinsics map world to camera, `p_camera = R · p_world + t`
+//! (OpenCV's `rvec`/`tvec`), with `rotation` a Rodrigues vector in radians and `translation` in metres.
+//! The camera frame is OpenCV's: +x right, +y down, +z forward (the Foxglove camera frame too). Pixel
+//! coordinates have their origin at the top-left corner, with integer coordinates at pixel centres.
+
+use std::io::Read;
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use serde::Deserialize;
+
+use crate::{Error, Result};
+
+/// A calibrated pinhole camera with distortion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// Camera name.
+    pub name: String,
+    /// Image width and height, pixels.
+    pub size: [u32; 2],
+    /// Intrinsic matrix K (fx, 0, cx; 0, fy, cy; 0, 0, 1), pixels.
+    pub k: Matrix3<f64>,
+    /// Distortion coefficients in OpenCV order (k1, k2, p1, p2[, k3 …]); fisheye: k1..k4.
+    pub distortion: Vec<f64>,
+    /// Whether the distortion is the fisheye (Kannala–Brandt) model.
+    pub fisheye: bool,
+    /// Rotation taking world vectors into the camera frame.
+    pub camera_from_world: Rotation3<f64>,
+    /// Translation of the world→camera transform, metres.
+    pub translation_m: Vector3<f64>,
+}
+
+impl Camera {
+    /// The camera centre in world coordinates, metres: `−Rᵀ t`.
+    pub fn centre_world(&self) -> Vector3<f64> {
+        -(self.camera_from_world.inverse() * self.translation_m)
+    }
+
+    /// Projects a world point (metres) to pixels, ignoring distortion. `None` behind the camera.
+    pub fn project_undistorted(&self, p_world: &Vector3<f64>) -> Option<[f64; 2]> {
+        let p = self.camera_from_world * p_world + self.translation_m;
+        if p.z <= 0.0 {
+            return None;
+        }
+        let h = self.k * (p / p.z);
+        Some([h.x, h.y])
+    }
+}
+
+fn err(format: &'static str, msg: impl Into<String>) -> Error {
+    Error::Syntax {
+        format,
+        line: 0,
+        expected: msg.into(),
+        found: "something else".into(),
+    }
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Reads a Pose2Sim calibration TOML: every table with a `matrix` key is a camera, in file order.
+pub fn read_pose2sim_toml<R: Read>(mut r: R) -> Result<Vec<Camera>> {
+    const F: &str = "Pose2Sim TOML";
+    let mut text = String::new();
+    (&mut r).take(16 << 20).read_to_string(&mut text)?;
+    #[derive(Deserialize)]
+    struct Cam {
+        name: Option<String>,
+        size: [f64; 2],
+        matrix: [[f64; 3]; 3],
+        distortions: Vec<f64>,
+        rotation: [f64; 3],
+        translation: [f64; 3],
+        #[serde(default)]
+        fisheye: bool,
+    }
+    let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        let line = e.span().map_or(0, |s| {
+            text[..s.start.min(text.len())].matches('\n').count() + 1
+        });
+        Error::Syntax {
+            format: F,
+            line,
+            expected: "valid TOML".into(),
+            found: e.message().to_owned(),
+        }
+    })?;
+    let mut cams = Vec::new();
+    for (key, value) in doc {
+        let toml::Value::Table(t) = value else {
+            continue;
+        };
+        if !t.contains_key("matrix") {
+            continue; // [metadata] and similar
+        }
+        let c: Cam = toml::Value::Table(t)
+            .try_into()
+            .map_err(|e: toml::de::Error| err(F, format!("[{key}]: {}", e.message())))?;
+        let flat: Vec<f64> = c
+            .matrix
+            .iter()
+            .flatten()
+            .copied()
+            .chain(c.rotation)
+            .chain(c.translation)
+            .chain(c.size)
+            .collect();
+        if !finite(&flat)
+            || !finite(&c.distortions)
+            || c.size.iter().any(|&s| !(1.0..=1e6).contains(&s))
+        {
+            return Err(err(
+                F,
+                format!("[{key}]: finite numbers and a positive size"),
+            ));
+        }
+        cams.push(Camera {
+            name: c.name.unwrap_or_else(|| key.clone()),
+            size: [c.size[0] as u32, c.size[1] as u32],
+            k: Matrix3::from_row_slice(&c.matrix.concat()),
+            distortion: c.distortions,
+            fisheye: c.fisheye,
+            camera_from_world: Rotation3::from_scaled_axis(Vector3::from(c.rotation)),
+            translation_m: Vector3::from(c.translation),
+        });
+    }
+    Ok(cams)
+}
+
+/// Writes cameras as Pose2Sim TOML.
+pub fn write_pose2sim_toml(cams: &[Camera]) -> String {
+    use std::fmt::Write as _;
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut s = String::new();
+    for (i, c) in cams.iter().enumerate() {
+        let rows: Vec<String> = (0..3)
+            .map(|r| format!("[{}]", list(&[c.k[(r, 0)], c.k[(r, 1)], c.k[(r, 2)]])))
+            .collect();
+        let rv = c.camera_from_world.scaled_axis();
+        let _ = writeln!(s, "[cam_{:02}]", i + 1);
+        let _ = writeln!(s, "name = {:?}", c.name);
+        let _ = writeln!(
+            s,
+            "size = [{}]",
+            list(&[f64::from(c.size[0]), f64::from(c.size[1])])
+        );
+        let _ = writeln!(s, "matrix = [{}]", rows.join(", "));
+        let _ = writeln!(s, "distortions = [{}]", list(&c.distortion));
+        let _ = writeln!(s, "rotation = [{}]", list(rv.as_slice()));
+        let _ = writeln!(s, "translation = [{}]", list(c.translation_m.as_slice()));
+        let _ = writeln!(s, "fisheye = {}\n", c.fisheye);
+    }
+    s.push_str("[metadata]\nadjusted = false\nerror = 0.0\n");
+    s
+}
+
+/// Reads one camera from OpenCV FileStorage JSON (`cv::FileStorage` with a `.json` name).
+pub fn read_opencv_json<R: Read>(r: R, name: &str) -> Result<Camera> {
+    const F: &str = "OpenCV JSON";
+    let v: serde_json::Value = serde_json::from_reader(std::io::BufReader::new(r))?;
+    let mat = |keys: &[&str]| -> Option<(usize, usize, Vec<f64>)> {
+        let m = keys.iter().find_map(|k| v.get(*k))?;
+        let data: Vec<f64> = m
+            .get("data")?
+            .as_array()?
+            .iter()
+            .map(serde_json::Value::as_f64)
+            .collect::<Option<_>>()?;
+        let rows = m
+            .get("rows")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(data.len() as u64) as usize;
+        let cols = m
+            .get("cols")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(1) as usize;
+        (rows.checked_mul(cols) == Some(data.len()) && finite(&data)).then_some((rows, cols, data))
+    };
+    let Some((3, 3, k)) = mat(&["camera_matrix", "K", "cameraMatrix"]) else {
+        return Err(err(F, "a 3×3 `camera_matrix`"));
+    };
+    let distortion = mat(&["dist_coeffs", "distortion_coefficients", "D", "distCoeffs"])
+        .map(|m| m.2)
+        .unwrap_or_default();
+    let rot = match (mat(&["R"]), mat(&["rvec", "r"])) {
+        (Some((3, 3, r)), _) => Rotation3::from_matrix(&Matrix3::from_row_slice(&r)),
+        (_, Some((_, _, r))) if r.len() == 3 => {
+            Rotation3::from_scaled_axis(Vector3::new(r[0], r[1], r[2]))
+        }
+        (None, None) => Rotation3::identity(),
+        _ => return Err(err(F, "`R` as 3×3 or `rvec` with 3 values")),
+    };
+    let t = match mat(&["T", "tvec", "t"]) {
+        Some((_, _, t)) if t.len() == 3 => Vector3::new(t[0], t[1], t[2]),
+        None => Vector3::zeros(),
+        _ => return Err(err(F, "`T` with 3 values")),
+    };
+    let w = v
+        .get("image_width")
+        .and_then(serde_json::Value::as_u64)
+        .unwrap_or(0) as u32;
+    let h = v
+        .get("image_height")
+        .and_then(serde_json::Value::as_u64)
+        .unwrap_or(0) as u32;
+    Ok(Camera {
+        name: name.into(),
+        size: [w, h],
+        k: Matrix3::from_row_slice(&k),
+        distortion,
+        fisheye: false,
+        camera_from_world: rot,
+        translation_m: t,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TOML: &str = "[cam_01]\nname = \"cam_01\"\nsize = [ 1920.0, 1080.0,]\nmatrix = [ [ 1000.0, 0.0, 960.0,], [ 0.0, 1000.0, 540.0,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.1, 0.01, 0.0, 0.0,]\nrotation = [ 0.0, 1.5707963267948966, 0.0,]\ntranslation = [ 0.5, 0.2, 3.0,]\nfisheye = false\n\n[cam_02]\nname = \"side\"\nsize = [ 640.0, 480.0,]\nmatrix = [ [ 500.0, 0.0, 320.0,], [ 0.0, 500.0, 240.0,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ 0.0, 0.0, 0.0, 0.0,]\nrotation = [ 0.0, 0.0, 0.0,]\ntranslation = [ 0.0, 0.0, 2.0,]\nfisheye = false\n\n[metadata]\nadjusted = false\nerror = 0.0\n";
+
+    #[test]
+    fn pose2sim_toml_reads_and_round_trips() {
+        let cams = read_pose2sim_toml(TOML.as_bytes()).unwrap();
+        assert_eq!(cams.len(), 2);
+        assert_eq!(cams[1].name, "side");
+        assert_eq!(cams[0].size, [1920, 1080]);
+        // World→camera: the world origin sits at t in camera coordinates, projecting to cx + fx·tx/tz.
+        let px = cams[1].project_undistorted(&Vector3::zeros()).unwrap();
+        assert_eq!(px, [320.0, 240.0]);
+        assert!((cams[1].centre_world() - Vector3::new(0.0, 0.0, -2.0)).norm() < 1e-12);
+        let back = read_pose2sim_toml(write_pose2sim_toml(&cams).as_bytes()).unwrap();
+        for (a, b) in cams.iter().zip(&back) {
+            assert!(
+                (a.k - b.k).norm() < 1e-12 && (a.translation_m - b.translation_m).norm() < 1e-12
+            );
+            assert!(a.camera_from_world.angle_to(&b.camera_from_world) < 1e-12);
+        }
+    }
+
+    #[test]
+    fn bad_toml_names_line() {
+        let e = read_pose2sim_toml("[cam_01]\nmatrix = [1, 2\n".as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line"), "{e}");
+        let e = read_pose2sim_toml("[cam_01]\nmatrix = 3\n".as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cam_01"), "{e}");
+    }
+
+    #[test]
+    fn opencv_json_with_rvec() {
+        let doc = r#"{"image_width":640,"image_height":480,
+            "camera_matrix":{"type_id":"opencv-matrix","rows":3,"cols":3,"dt":"d","data":[500,0,320,0,500,240,0,0,1]},
+            "dist_coeffs":{"type_id":"opencv-matrix","rows":1,"cols":5,"dt":"d","data":[0.1,0,0,0,0]},
+            "rvec":{"type_id":"opencv-matrix","rows":3,"cols":1,"dt":"d","data":[0,0,0]},
+            "tvec":{"type_id":"opencv-matrix","rows":3,"cols":1,"dt":"d","data":[0,0,2]}}"#;
+        let c = read_opencv_json(doc.as_bytes(), "cam").unwrap();
+        assert_eq!(c.distortion.len(), 5);
+        assert_eq!(
+            c.project_undistorted(&Vector3::new(0.2, 0.0, 0.0)).unwrap(),
+            [370.0, 240.0]
+        );
+    }
+}
