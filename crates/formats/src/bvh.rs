@@ -37,7 +37,7 @@ impl Default for BvhOptions {
             metres_per_unit: None,
             max_line_bytes: 64 * 1024,
             max_joints: 10_000,
-            max_prealloc_values: 1 << 24,
+            max_prealloc_values: 1 << 20,
         }
     }
 }

@@ -505,7 +505,7 @@ pub fn read<R: Read>(mut r: R) -> Result<C3d> {
     let frame_bytes = (points * 4 + analog_per_frame) * word;
     let mut frame_buf = vec![0u8; frame_bytes];
     // Pre-allocate no more than what a modest file holds; vectors grow with data actually read.
-    let cap = frames.min((1 << 22) / (points.max(1) * 4));
+    let cap = frames.min((1 << 18) / points.max(1));
     let mut positions: Vec<Vector3<f64>> = Vec::with_capacity(cap * points);
     let mut residuals: Vec<f32> = Vec::with_capacity(cap * points);
     let mut confidence: Vec<f32> = Vec::with_capacity(cap * points);
