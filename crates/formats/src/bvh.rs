@@ -631,8 +631,7 @@ pub fn write<W: Write>(mut w: W, m: &Motion) -> Result<()> {
 
 /// Appends the shortest decimal that parses back to exactly `v`.
 pub(crate) fn push_f64(s: &mut String, v: f64) {
-    use std::fmt::Write as _;
-    let _ = write!(s, "{v}");
+    s.push_str(zmij::Buffer::new().format(v));
 }
 
 #[cfg(test)]

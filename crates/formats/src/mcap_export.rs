@@ -11,11 +11,9 @@ use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions};
 use motion::{Motion, MotionData};
 
+use nalgebra::Vector3;
+
 use crate::Result;
-use crate::foxglove::{
-    Color, FrameTransform, FrameTransforms, KeyValue, Line, Pose, Quat, SceneEntity, SceneUpdate,
-    Sphere, Time, Xyz,
-};
 
 /// Topic of the per-frame transforms.
 pub const TOPIC_TRANSFORMS: &str = "/skeleton/transforms";
@@ -37,6 +35,9 @@ pub struct McapOptions {
     pub metadata: BTreeMap<String, String>,
     /// Sphere diameter for joints, metres.
     pub joint_diameter_m: f64,
+    /// zstd worker threads; 0 compresses on the calling thread (the default: the caller owns
+    /// parallelism).
+    pub compression_threads: u32,
 }
 
 impl Default for McapOptions {
@@ -47,6 +48,7 @@ impl Default for McapOptions {
             zstd_level: 1,
             metadata: BTreeMap::new(),
             joint_diameter_m: 0.04,
+            compression_threads: 0,
         }
     }
 }
@@ -65,11 +67,30 @@ pub fn frame_time_nanos(start: u64, f: usize, fps: f64) -> u64 {
     start + (f as f64 * 1e9 / fps).round() as u64
 }
 
-/// Writes `m` as MCAP.
+/// Appends a finite number in its shortest round-trip form.
+fn push_num(buf: &mut Vec<u8>, num: &mut zmij::Buffer, v: f64) {
+    buf.extend_from_slice(num.format_finite(v).as_bytes());
+}
+
+/// Appends `{"x":…,"y":…,"z":…}`.
+fn push_xyz(buf: &mut Vec<u8>, num: &mut zmij::Buffer, p: &Vector3<f64>) {
+    buf.extend_from_slice(br#"{"x":"#);
+    push_num(buf, num, p.x);
+    buf.extend_from_slice(br#","y":"#);
+    push_num(buf, num, p.y);
+    buf.extend_from_slice(br#","z":"#);
+    push_num(buf, num, p.z);
+    buf.push(b'}');
+}
+
+/// Writes `m` as MCAP. Messages are formatted by hand (constant fragments once per file) because JSON
+/// formatting dominates the export; the read-back tests and the CI validator check them against the
+/// schemas.
 pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<McapStats> {
     let mut out = WriteOptions::new()
         .compression(Some(Compression::Zstd))
         .compression_level(opts.zstd_level)
+        .compression_threads(opts.compression_threads)
         .chunk_size(Some(opts.chunk_size))
         .profile("")
         .library(concat!("orchesis-formats/", env!("CARGO_PKG_VERSION")))
@@ -94,32 +115,40 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
         metadata: meta,
     })?;
 
-    // Position data has no hierarchy; draw bones only where parents exist.
+    // Position data has no hierarchy of rotations: every marker hangs off `world` directly.
+    let is_positions = matches!(m.data, MotionData::Positions { .. });
     let bones: Vec<(usize, usize)> = joints
         .iter()
         .enumerate()
         .filter_map(|(i, j)| j.parent.map(|p| (p, i)))
         .collect();
-    let is_positions = matches!(m.data, MotionData::Positions { .. });
-    let identity = Quat {
-        x: 0.0,
-        y: 0.0,
-        z: 0.0,
-        w: 1.0,
-    };
-    let origin = Pose {
-        position: Xyz {
-            x: 0.0,
-            y: 0.0,
-            z: 0.0,
-        },
-        orientation: identity,
-    };
+    // JSON fragments that do not change between frames are escaped and formatted once.
+    let quoted = |s: &str| serde_json::to_string(s);
+    let names: Vec<String> = joints
+        .iter()
+        .map(|j| quoted(&j.name))
+        .collect::<Result<_, _>>()?;
+    let world_q = quoted(WORLD_FRAME)?;
     let parents: Vec<&str> = joints
         .iter()
-        .map(|j| j.parent.map_or(WORLD_FRAME, |p| joints[p].name.as_str()))
+        .map(|j| match (is_positions, j.parent) {
+            (false, Some(p)) => names[p].as_str(),
+            _ => world_q.as_str(),
+        })
         .collect();
-    let mut buf = Vec::with_capacity(64 * 1024);
+    let d = opts.joint_diameter_m;
+    let mut num = zmij::Buffer::new();
+    let sphere_tail = format!(
+        r#","orientation":{{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}}},"size":{{"x":{d},"y":{d},"z":{d}}},"color":{{"r":0.95,"g":0.55,"b":0.2,"a":1.0}}}}"#,
+        d = num.format(d)
+    );
+    let line_head = format!(
+        r#"],"lines":[{{"type":2,"pose":{{"position":{{"x":0.0,"y":0.0,"z":0.0}},"orientation":{{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}}},"thickness":{},"scale_invariant":false,"points":["#,
+        num.format(d / 3.0)
+    );
+    let line_tail = r#"],"color":{"r":0.9,"g":0.9,"b":0.95,"a":1.0}}]}]}"#;
+
+    let mut buf: Vec<u8> = Vec::with_capacity(64 * 1024);
     let mut stats = McapStats {
         messages: 0,
         payload_bytes: 0,
@@ -127,44 +156,57 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
     let mut sequence = 0u32;
     for f in 0..m.frame_count() {
         let t_ns = frame_time_nanos(opts.start_time_nanos, f, m.fps);
-        let timestamp = Time::from_nanos(t_ns);
+        let ts = format!(
+            r#"{{"sec":{},"nsec":{}}}"#,
+            t_ns / 1_000_000_000,
+            t_ns % 1_000_000_000
+        );
         let locals = m.world_local_transforms(f)?;
         let world = m.world_positions(f)?;
         let finite = |i: usize| world[i].iter().all(|c| c.is_finite());
-        let transforms = locals
-            .iter()
-            .enumerate()
-            // A missing marker has no frame in this instant (and for position data, neither do the
-            // relative transforms of its children, which are absolute in `world` anyway).
-            .filter(|&(i, _)| finite(i))
-            .map(|(i, iso)| {
-                let t = iso.translation.vector;
-                let q = iso.rotation.quaternion();
-                let (parent, t) = if is_positions {
-                    (WORLD_FRAME, world[i])
-                } else {
-                    (parents[i], t)
-                };
-                FrameTransform {
-                    timestamp,
-                    parent_frame_id: parent,
-                    child_frame_id: joints[i].name.as_str(),
-                    translation: Xyz {
-                        x: t.x,
-                        y: t.y,
-                        z: t.z,
-                    },
-                    rotation: Quat {
-                        x: q.i,
-                        y: q.j,
-                        z: q.k,
-                        w: q.w,
-                    },
-                }
-            })
-            .collect();
+
+        // foxglove.FrameTransforms: every joint whose pose is known in this frame.
         buf.clear();
-        serde_json::to_writer(&mut buf, &FrameTransforms { transforms })?;
+        buf.extend_from_slice(br#"{"transforms":["#);
+        let mut first = true;
+        for (i, iso) in locals.iter().enumerate() {
+            let t = if is_positions {
+                world[i]
+            } else {
+                iso.translation.vector
+            };
+            let q = iso.rotation.quaternion();
+            let values = [t.x, t.y, t.z, q.i, q.j, q.k, q.w];
+            if !finite(i) || !values.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            if !first {
+                buf.push(b',');
+            }
+            first = false;
+            buf.extend_from_slice(br#"{"timestamp":"#);
+            buf.extend_from_slice(ts.as_bytes());
+            buf.extend_from_slice(br#","parent_frame_id":"#);
+            buf.extend_from_slice(parents[i].as_bytes());
+            buf.extend_from_slice(br#","child_frame_id":"#);
+            buf.extend_from_slice(names[i].as_bytes());
+            buf.extend_from_slice(br#","translation":{"x":"#);
+            push_num(&mut buf, &mut num, values[0]);
+            buf.extend_from_slice(br#","y":"#);
+            push_num(&mut buf, &mut num, values[1]);
+            buf.extend_from_slice(br#","z":"#);
+            push_num(&mut buf, &mut num, values[2]);
+            buf.extend_from_slice(br#"},"rotation":{"x":"#);
+            push_num(&mut buf, &mut num, values[3]);
+            buf.extend_from_slice(br#","y":"#);
+            push_num(&mut buf, &mut num, values[4]);
+            buf.extend_from_slice(br#","z":"#);
+            push_num(&mut buf, &mut num, values[5]);
+            buf.extend_from_slice(br#","w":"#);
+            push_num(&mut buf, &mut num, values[6]);
+            buf.extend_from_slice(b"}}");
+        }
+        buf.extend_from_slice(b"]}");
         let header = MessageHeader {
             channel_id: ft_channel,
             sequence,
@@ -174,70 +216,43 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
         out.write_to_known_channel(&header, &buf)?;
         stats.payload_bytes += buf.len() as u64;
 
-        let d = opts.joint_diameter_m;
-        let spheres = (0..joints.len())
-            .filter(|&i| finite(i))
-            .map(|i| Sphere {
-                pose: Pose {
-                    position: Xyz {
-                        x: world[i].x,
-                        y: world[i].y,
-                        z: world[i].z,
-                    },
-                    orientation: identity,
-                },
-                size: Xyz { x: d, y: d, z: d },
-                color: Color {
-                    r: 0.95,
-                    g: 0.55,
-                    b: 0.2,
-                    a: 1.0,
-                },
-            })
-            .collect();
-        let points = bones
-            .iter()
-            .filter(|&&(p, c)| finite(p) && finite(c))
-            .flat_map(|&(p, c)| [world[p], world[c]])
-            .map(|v| Xyz {
-                x: v.x,
-                y: v.y,
-                z: v.z,
-            })
-            .collect();
-        let entity = SceneEntity {
-            timestamp,
-            frame_id: WORLD_FRAME,
-            id: "skeleton",
-            lifetime: Time { sec: 0, nsec: 0 },
-            frame_locked: false,
-            metadata: vec![KeyValue {
-                key: "frame".into(),
-                value: f.to_string(),
-            }],
-            spheres,
-            lines: vec![Line {
-                kind: 2,
-                pose: origin,
-                thickness: d / 3.0,
-                scale_invariant: false,
-                points,
-                color: Color {
-                    r: 0.9,
-                    g: 0.9,
-                    b: 0.95,
-                    a: 1.0,
-                },
-            }],
-        };
+        // foxglove.SceneUpdate: one entity with a sphere per joint and a line list of bones, in `world`.
         buf.clear();
-        serde_json::to_writer(
-            &mut buf,
-            &SceneUpdate {
-                deletions: vec![],
-                entities: vec![entity],
-            },
-        )?;
+        buf.extend_from_slice(br#"{"deletions":[],"entities":[{"timestamp":"#);
+        buf.extend_from_slice(ts.as_bytes());
+        buf.extend_from_slice(br#","frame_id":"#);
+        buf.extend_from_slice(world_q.as_bytes());
+        buf.extend_from_slice(br#","id":"skeleton","lifetime":{"sec":0,"nsec":0},"frame_locked":false,"metadata":[{"key":"frame","value":""#);
+        buf.extend_from_slice(f.to_string().as_bytes());
+        buf.extend_from_slice(br#""}],"spheres":["#);
+        let mut first = true;
+        for (i, p) in world.iter().enumerate() {
+            if !finite(i) {
+                continue;
+            }
+            if !first {
+                buf.push(b',');
+            }
+            first = false;
+            buf.extend_from_slice(br#"{"pose":{"position":"#);
+            push_xyz(&mut buf, &mut num, p);
+            buf.extend_from_slice(sphere_tail.as_bytes());
+        }
+        buf.extend_from_slice(line_head.as_bytes());
+        let mut first = true;
+        for &(p, c) in &bones {
+            if !(finite(p) && finite(c)) {
+                continue;
+            }
+            for k in [p, c] {
+                if !first {
+                    buf.push(b',');
+                }
+                first = false;
+                push_xyz(&mut buf, &mut num, &world[k]);
+            }
+        }
+        buf.extend_from_slice(line_tail.as_bytes());
         let header = MessageHeader {
             channel_id: su_channel,
             sequence,
