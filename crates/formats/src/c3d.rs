@@ -203,8 +203,8 @@ fn read_exact_at<R: Read>(r: &mut R, buf: &mut [u8], offset: usize, what: &str) 
 /// Parses the parameter section (`bytes` starts at the section's first byte).
 fn parse_parameters(bytes: &[u8], p: Processor) -> Result<BTreeMap<String, ParamData>> {
     let base = 0usize;
-    let mut groups: BTreeMap<i8, String> = BTreeMap::new();
-    let mut params: Vec<(i8, String, ParamData)> = Vec::new();
+    let mut groups: BTreeMap<i16, String> = BTreeMap::new();
+    let mut params: Vec<(i16, String, ParamData)> = Vec::new();
     let mut pos = 4usize;
     let get = |from: usize, n: usize| -> Result<&[u8]> {
         bytes.get(from..from.saturating_add(n)).ok_or_else(|| {
@@ -231,14 +231,21 @@ fn parse_parameters(bytes: &[u8], p: Processor) -> Result<BTreeMap<String, Param
         let next = p.i16(get(off_pos, 2)?);
         let mut q = off_pos + 2;
         if id < 0 {
-            groups.insert(-id, name);
+            // Group ids are negative; −128 has no positive i8 counterpart, hence i16.
+            groups.insert(-i16::from(id), name);
         } else {
             let dtype = get(q, 1)?[0] as i8;
             let ndims = get(q + 1, 1)?[0] as usize;
             q += 2;
             let dims: Vec<usize> = get(q, ndims)?.iter().map(|&d| usize::from(d)).collect();
             q += ndims;
-            let count: usize = dims.iter().product();
+            // Up to 255 dimensions of up to 255 each: the product can overflow, which is an error.
+            let Some(count) = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d)) else {
+                return Err(bin(
+                    q,
+                    format!("parameter `{name}` dimensions {dims:?} overflow"),
+                ));
+            };
             let size = match dtype {
                 -1 | 1 => 1,
                 2 => 2,
@@ -250,7 +257,6 @@ fn parse_parameters(bytes: &[u8], p: Processor) -> Result<BTreeMap<String, Param
                     ));
                 }
             };
-            // count ≤ 255^7 cannot overflow usize × 4 on 64-bit, but the slice check bounds it anyway.
             let data = get(q, count.saturating_mul(size))?;
             let value = match dtype {
                 -1 => ParamData::Chars {
@@ -261,7 +267,7 @@ fn parse_parameters(bytes: &[u8], p: Processor) -> Result<BTreeMap<String, Param
                 2 => ParamData::Ints(data.chunks_exact(2).map(|c| p.i16(c)).collect()),
                 _ => ParamData::Floats(data.chunks_exact(4).map(|c| p.f32(c)).collect()),
             };
-            params.push((id, name, value));
+            params.push((i16::from(id), name, value));
         }
         if next == 0 {
             break;
@@ -522,7 +528,7 @@ pub fn read<R: Read>(mut r: R) -> Result<C3d> {
             &mut r,
             &mut frame_buf,
             offset,
-            &format!("frame {} of {frames}", f + 1),
+            &format!("frame {} of {frames} declared", f + 1),
         )?;
         let mut k = 0usize;
         let next = |k: &mut usize| {
@@ -786,6 +792,8 @@ pub fn write<W: Write>(mut w: W, spec: &C3dSpec) -> Result<()> {
     pw.ints(1, "FRAMES", &[frames as u16 as i16]);
     pw.strings(1, "LABELS", &spec.labels);
     pw.strings(1, "UNITS", std::slice::from_ref(&spec.units));
+    pw.strings(1, "DESCRIPTIONS", &vec![String::new(); n]);
+    pw.ints(1, "DATA_START", &[0]); // patched below once the parameter size is known
     pw.group(2, "ANALOG");
     pw.ints(2, "USED", &[nch as i16]);
     if nch > 0 {
@@ -794,6 +802,8 @@ pub fn write<W: Write>(mut w: W, spec: &C3dSpec) -> Result<()> {
         pw.floats(2, "SCALE", &a_scale, &[nch]);
         pw.floats(2, "GEN_SCALE", &[1.0], &[]);
         pw.ints(2, "OFFSET", &vec![0; nch]);
+        pw.strings(2, "UNITS", &vec!["V".to_owned(); nch]);
+        pw.strings(2, "DESCRIPTIONS", &vec![String::new(); nch]);
     }
     if !spec.events.is_empty() {
         pw.group(3, "EVENT");
@@ -814,6 +824,13 @@ pub fn write<W: Write>(mut w: W, spec: &C3dSpec) -> Result<()> {
     pw.out.resize(pblocks * BLOCK, 0);
     pw.out[2] = pblocks as u8;
     let data_start = 2 + pblocks; // 1-based: header, then the parameter blocks
+    if let Some(pos) = pw.out.windows(10).position(|w| w == b"DATA_START") {
+        // name, next-offset (2), type (1), dims (1, zero dimensions), then the value.
+        let at = pos + 10 + 4;
+        let mut v = Vec::new();
+        p.put_i16(&mut v, data_start as i16);
+        pw.out[at..at + 2].copy_from_slice(&v);
+    }
     let mut header = vec![0u8; 0];
     header.push(2);
     header.push(0x50);
@@ -830,6 +847,7 @@ pub fn write<W: Write>(mut w: W, spec: &C3dSpec) -> Result<()> {
     w.write_all(&header)?;
     w.write_all(&pw.out)?;
     let mut frame = Vec::new();
+    let mut written = 0usize;
     for f in 0..frames {
         frame.clear();
         for pt in &spec.positions[f * n..(f + 1) * n] {
@@ -865,7 +883,10 @@ pub fn write<W: Write>(mut w: W, spec: &C3dSpec) -> Result<()> {
             }
         }
         w.write_all(&frame)?;
+        written += frame.len();
     }
+    // Vendors pad the data section to whole 512-byte blocks, and some readers insist on it.
+    w.write_all(&vec![0u8; written.next_multiple_of(BLOCK) - written])?;
     w.flush()?;
     Ok(())
 }
@@ -966,7 +987,10 @@ mod tests {
     fn truncated_file_names_offset_and_frame() {
         let mut bytes = Vec::new();
         write(&mut bytes, &spec(Processor::Intel, true)).unwrap();
-        bytes.truncate(bytes.len() - 10);
+        // Data: 7 frames × (3 points × 16 + 8 analog values × 4) bytes from the data-start block;
+        // cut inside the last frame (the block padding after it is not data).
+        let start = (usize::from(u16::from_le_bytes([bytes[16], bytes[17]])) - 1) * BLOCK;
+        bytes.truncate(start + 7 * 80 - 10);
         let e = read(bytes.as_slice()).unwrap_err().to_string();
         assert!(e.contains("frame 7 of 7") && e.contains("byte"), "{e}");
     }

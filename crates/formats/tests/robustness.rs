@@ -37,6 +37,11 @@ fn c3d_file() -> Vec<u8> {
     out
 }
 
+/// Byte offset of the data section of an Intel C3D file (header word 9).
+fn data_start(c3d: &[u8]) -> usize {
+    (usize::from(u16::from_le_bytes([c3d[16], c3d[17]])) - 1) * 512
+}
+
 const TOML: &str = "[cam_01]\nname = \"a\"\nsize = [ 640.0, 480.0,]\nmatrix = [ [ 500.0, 0.0, 320.0,], [ 0.0, 500.0, 240.0,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ 0.0, 0.0, 0.0, 0.0,]\nrotation = [ 0.0, 0.0, 0.0,]\ntranslation = [ 0.0, 0.0, 2.0,]\n";
 
 /// Runs every reader on `bytes`; returns how many accepted it. Panics propagate (and fail the test).
@@ -199,9 +204,10 @@ fn c3d_corpus() {
         ("empty", vec![], "header"),
         ("truncated header", good[..300].to_vec(), "header"),
         ("truncated params", good[..600].to_vec(), "parameter"),
+        // 4 frames × 2 points × 8 bytes from the data-start block; the rest of the block is padding.
         (
             "truncated data",
-            good[..good.len() - 3].to_vec(),
+            good[..data_start(&good) + 61].to_vec(),
             "frame 4 of 4",
         ),
         ("junk", vec![0xAB; 4096], "key byte"),
@@ -217,7 +223,8 @@ fn c3d_corpus() {
     cases.push(("huge point count", huge_points, "frame 1 of 4"));
     let mut huge_frames = good.clone();
     huge_frames[8..10].copy_from_slice(&65535u16.to_le_bytes());
-    cases.push(("huge frame count", huge_frames, "frame 5 of 65535"));
+    // The block padding after the 4 real frames reads as more (zero) frames; then the file ends.
+    cases.push(("huge frame count", huge_frames, "of 65535 declared"));
     let mut backwards = good.clone();
     backwards[6..8].copy_from_slice(&9u16.to_le_bytes());
     backwards[8..10].copy_from_slice(&3u16.to_le_bytes());
@@ -241,6 +248,10 @@ fn c3d_corpus() {
             "{name} took too long"
         );
     }
+    // Group id −128 (found by the fuzz pass: negating it overflowed an i8) must not panic.
+    let mut group_min = good.clone();
+    group_min[512 + 5] = 0x80;
+    let _ = c3d::read(group_min.as_slice());
     // A parameter whose dimensions claim far more data than the section holds.
     let mut dims = good.clone();
     let pos = dims.windows(4).position(|w| w == b"USED").unwrap();
@@ -251,6 +262,17 @@ fn c3d_corpus() {
     dims[pos + 9] = 255;
     dims[pos + 10] = 255;
     expect_err("huge parameter", c3d::read(dims.as_slice()), "runs past");
+    // Twenty dimensions of 255: the element count overflows 64 bits (found by the fuzz pass).
+    let mut overflow = good.clone();
+    overflow[pos + 7] = 20;
+    for k in 0..20 {
+        overflow[pos + 8 + k] = 255;
+    }
+    expect_err(
+        "overflowing dimensions",
+        c3d::read(overflow.as_slice()),
+        "overflow",
+    );
 }
 
 #[test]
