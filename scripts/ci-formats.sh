@@ -35,7 +35,11 @@ out, frames = Path(sys.argv[1]), int(sys.argv[2])
 failures = []
 
 # --- MCAP -------------------------------------------------------------------------------------
-expected = {"/skeleton/transforms": "foxglove.FrameTransforms", "/skeleton/scene": "foxglove.SceneUpdate"}
+expected = {"/skeleton/transforms": "foxglove.FrameTransforms", "/skeleton/scene": "foxglove.SceneUpdate",
+            "/cameras/transforms": "foxglove.FrameTransforms",
+            "/cameras/front/calibration": "foxglove.CameraCalibration",
+            "/cameras/side/calibration": "foxglove.CameraCalibration"}
+per_frame = {"/skeleton/transforms", "/skeleton/scene"}
 with open(out / "take.mcap", "rb") as f:
     reader = make_reader(f)
     summary = reader.get_summary()
@@ -62,8 +66,9 @@ with open(out / "take.mcap", "rb") as f:
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
         n += 1
     for topic in expected:
-        if counts.get(topic) != frames:
-            failures.append(f"{topic}: {counts.get(topic)} messages, expected {frames}")
+        want = frames if topic in per_frame else 1
+        if counts.get(topic) != want:
+            failures.append(f"{topic}: {counts.get(topic)} messages, expected {want}")
     if summary is not None and summary.statistics is not None and summary.statistics.message_count != n:
         failures.append(f"summary says {summary.statistics.message_count} messages, read {n}")
     chunks = {c.compression for c in summary.chunk_indexes} if summary else set()

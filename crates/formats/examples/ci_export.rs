@@ -7,6 +7,12 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
 
+/// Two calibrated cameras looking at the take, through the Pose2Sim TOML reader.
+fn cameras() -> Vec<formats::calibration::Camera> {
+    let toml = "[cam_01]\nname = \"front\"\nsize = [1920.0, 1080.0]\nmatrix = [[1400.0, 0.0, 960.0], [0.0, 1400.0, 540.0], [0.0, 0.0, 1.0]]\ndistortions = [-0.05, 0.01, 0.0, 0.0]\nrotation = [-1.5707963, 0.0, 0.0]\ntranslation = [0.0, 1.0, 5.0]\n\n[cam_02]\nname = \"side\"\nsize = [1280.0, 720.0]\nmatrix = [[900.0, 0.0, 640.0], [0.0, 900.0, 360.0], [0.0, 0.0, 1.0]]\ndistortions = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nrotation = [-1.2, 1.2, 1.2]\ntranslation = [0.0, 1.0, 5.0]\n";
+    formats::calibration::read_pose2sim_toml(toml.as_bytes()).unwrap_or_default()
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let dir = PathBuf::from(args.next().ok_or("usage: ci_export OUT_DIR [FRAMES]")?);
@@ -18,7 +24,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let stats = formats::mcap_export::write(
         BufWriter::new(File::create(dir.join("take.mcap"))?),
         &take,
-        &formats::mcap_export::McapOptions::default(),
+        &formats::mcap_export::McapOptions {
+            cameras: cameras(),
+            ..Default::default()
+        },
     )?;
     println!(
         "wrote {} frames, {} joints, {} MCAP messages to {}",

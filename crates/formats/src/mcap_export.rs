@@ -14,11 +14,14 @@ use motion::{Motion, MotionData};
 use nalgebra::Vector3;
 
 use crate::Result;
+use crate::calibration::Camera;
 
 /// Topic of the per-frame transforms.
 pub const TOPIC_TRANSFORMS: &str = "/skeleton/transforms";
 /// Topic of the per-frame skeleton drawing.
 pub const TOPIC_SCENE: &str = "/skeleton/scene";
+/// Topic of the static camera poses.
+pub const TOPIC_CAMERAS: &str = "/cameras/transforms";
 /// The fixed frame.
 pub const WORLD_FRAME: &str = "world";
 
@@ -38,6 +41,10 @@ pub struct McapOptions {
     /// zstd worker threads; 0 compresses on the calling thread (the default: the caller owns
     /// parallelism).
     pub compression_threads: u32,
+    /// Calibrated cameras, written once at the start: `foxglove.CameraCalibration` on
+    /// `/cameras/<name>/calibration` and a `world` → `camera/<name>` transform on [`TOPIC_CAMERAS`].
+    /// Their extrinsics must be in the Orchesis world (Z up, metres).
+    pub cameras: Vec<Camera>,
 }
 
 impl Default for McapOptions {
@@ -49,6 +56,7 @@ impl Default for McapOptions {
             metadata: BTreeMap::new(),
             joint_diameter_m: 0.04,
             compression_threads: 0,
+            cameras: Vec::new(),
         }
     }
 }
@@ -81,6 +89,90 @@ fn push_xyz(buf: &mut Vec<u8>, num: &mut zmij::Buffer, p: &Vector3<f64>) {
     buf.extend_from_slice(br#","z":"#);
     push_num(buf, num, p.z);
     buf.push(b'}');
+}
+
+/// Foxglove's name for a distortion model with `n` coefficients.
+fn distortion_model(c: &Camera) -> &'static str {
+    if c.fisheye {
+        "kannala_brandt"
+    } else if c.distortion.len() > 5 {
+        "rational_polynomial"
+    } else {
+        "plumb_bob"
+    }
+}
+
+/// Writes each camera's calibration and its pose in `world`, once, at `t_ns`; returns the number of
+/// messages written.
+fn write_cameras<W: Write + Seek>(
+    out: &mut mcap::Writer<W>,
+    cams: &[Camera],
+    t_ns: u64,
+) -> Result<u64> {
+    if cams.is_empty() {
+        return Ok(0);
+    }
+    let cal_schema = serde_json::to_vec(&crate::foxglove::camera_calibration_schema())?;
+    let cal_schema = out.add_schema("foxglove.CameraCalibration", "jsonschema", &cal_schema)?;
+    let ft_schema = serde_json::to_vec(&crate::foxglove::frame_transforms_schema())?;
+    let ft_schema = out.add_schema("foxglove.FrameTransforms", "jsonschema", &ft_schema)?;
+    let poses = out.add_channel(ft_schema, TOPIC_CAMERAS, "json", &BTreeMap::new())?;
+    let stamp = serde_json::json!({ "sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000 });
+    let mut transforms = Vec::new();
+    for c in cams {
+        let frame_id = format!("camera/{}", c.name);
+        let topic = format!("/cameras/{}/calibration", c.name);
+        let channel = out.add_channel(cal_schema, &topic, "json", &BTreeMap::new())?;
+        let k: Vec<f64> = (0..3)
+            .flat_map(|r| (0..3).map(move |col| (r, col)))
+            .map(|(r, col)| c.k[(r, col)])
+            .collect();
+        // P = K [I | 0] for a monocular camera.
+        let p = [
+            k[0], k[1], k[2], 0.0, k[3], k[4], k[5], 0.0, k[6], k[7], k[8], 0.0,
+        ];
+        let mut d = c.distortion.clone();
+        if !c.fisheye && d.len() < 5 {
+            d.resize(5, 0.0);
+        }
+        let msg = serde_json::json!({
+            "timestamp": stamp,
+            "frame_id": frame_id,
+            "width": c.size[0],
+            "height": c.size[1],
+            "distortion_model": distortion_model(c),
+            "D": d,
+            "K": k,
+            "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            "P": p,
+        });
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        out.write_to_known_channel(&header, &serde_json::to_vec(&msg)?)?;
+        // The camera's pose in the world is the inverse of its world→camera extrinsics.
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&c.camera_from_world.inverse());
+        let centre = c.centre_world();
+        transforms.push(serde_json::json!({
+            "timestamp": stamp,
+            "parent_frame_id": WORLD_FRAME,
+            "child_frame_id": frame_id,
+            "translation": { "x": centre.x, "y": centre.y, "z": centre.z },
+            "rotation": { "x": q.i, "y": q.j, "z": q.k, "w": q.w },
+        }));
+    }
+    let msg = serde_json::to_vec(&serde_json::json!({ "transforms": transforms }))?;
+    let header = MessageHeader {
+        channel_id: poses,
+        sequence: 0,
+        log_time: t_ns,
+        publish_time: t_ns,
+    };
+    out.write_to_known_channel(&header, &msg)?;
+    Ok(cams.len() as u64 + 1)
 }
 
 /// Writes `m` as MCAP. Messages are formatted by hand (constant fragments once per file) because JSON
@@ -153,6 +245,7 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
         messages: 0,
         payload_bytes: 0,
     };
+    stats.messages += write_cameras(&mut out, &opts.cameras, opts.start_time_nanos)?;
     let mut sequence = 0u32;
     for f in 0..m.frame_count() {
         let t_ns = frame_time_nanos(opts.start_time_nanos, f, m.fps);

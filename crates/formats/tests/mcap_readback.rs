@@ -164,3 +164,60 @@ fn transforms_compose_to_world_positions() {
         global.insert(t["child_frame_id"].as_str().unwrap().into(), me);
     }
 }
+
+#[test]
+fn cameras_are_written_once_with_calibration_and_pose() {
+    use formats::calibration::Camera;
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    let cam = |name: &str, yaw: f64| Camera {
+        name: name.into(),
+        size: [1280, 720],
+        k: Matrix3::new(900.0, 0.0, 640.0, 0.0, 900.0, 360.0, 0.0, 0.0, 1.0),
+        distortion: vec![-0.1, 0.02, 0.0, 0.0],
+        fisheye: false,
+        camera_from_world: Rotation3::from_euler_angles(-1.5, 0.0, yaw),
+        translation_m: Vector3::new(0.1, 1.2, 4.0),
+    };
+    let m = formats::synth::humanoid_take(10, 30.0);
+    let opts = McapOptions {
+        cameras: vec![cam("front", 0.0), cam("side", 1.57)],
+        ..Default::default()
+    };
+    let mut file = Cursor::new(Vec::new());
+    mcap_export::write(&mut file, &m, &opts).unwrap();
+    let bytes = file.into_inner();
+    let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    let cal: Vec<_> = msgs
+        .iter()
+        .filter(|m| {
+            m.channel.topic.starts_with("/cameras/") && m.channel.topic.ends_with("/calibration")
+        })
+        .collect();
+    assert_eq!(cal.len(), 2);
+    let v: Value = serde_json::from_slice(&cal[0].data).unwrap();
+    assert_eq!(
+        cal[0].channel.schema.as_ref().unwrap().name,
+        "foxglove.CameraCalibration"
+    );
+    assert_eq!(v["distortion_model"], "plumb_bob");
+    assert_eq!(v["D"].as_array().unwrap().len(), 5);
+    assert_eq!(v["K"][2], 640.0);
+    assert_eq!(v["P"].as_array().unwrap().len(), 12);
+    let poses: Vec<_> = msgs
+        .iter()
+        .filter(|m| m.channel.topic == mcap_export::TOPIC_CAMERAS)
+        .collect();
+    assert_eq!(poses.len(), 1);
+    let v: Value = serde_json::from_slice(&poses[0].data).unwrap();
+    let t = &v["transforms"][1];
+    assert_eq!(t["child_frame_id"], "camera/side");
+    let c = opts.cameras[1].centre_world();
+    assert!((t["translation"]["x"].as_f64().unwrap() - c.x).abs() < 1e-12);
+    // The world origin seen from the camera pose equals the extrinsic translation.
+    assert!(
+        (opts.cameras[1].camera_from_world * (-c) - opts.cameras[1].translation_m).norm() < 1e-12
+    );
+}
