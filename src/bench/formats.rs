@@ -23,8 +23,13 @@ pub fn run(quick: bool) -> Vec<Record> {
     if let Err(e) = ::formats::bvh::write(&mut bvh, &take) {
         panic!("bench input: BVH write failed: {e}");
     }
-    let opts = ::formats::bvh::BvhOptions { metres_per_unit: Some(0.01), ..Default::default() };
-    let timing = time_runs(runs, || ::formats::bvh::read_with(bvh.as_slice(), &opts).map(|i| i.motion.frame_count()));
+    let opts = ::formats::bvh::BvhOptions {
+        metres_per_unit: Some(0.01),
+        ..Default::default()
+    };
+    let timing = time_runs(runs, || {
+        ::formats::bvh::read_with(bvh.as_slice(), &opts).map(|i| i.motion.frame_count())
+    });
     out.push(
         Record::new("formats", "bvh_parse", timing)
             .with("mb_per_s", mb_per_s(bvh.len(), timing.median_ms))
@@ -41,7 +46,11 @@ pub fn run(quick: bool) -> Vec<Record> {
     let positions = (0..frames * markers)
         .map(|i| {
             let t = i as f32 * 0.001;
-            [1000.0 * t.sin(), 800.0 * t.cos(), 900.0 + 50.0 * (3.0 * t).sin()]
+            [
+                1000.0 * t.sin(),
+                800.0 * t.cos(),
+                900.0 + 50.0 * (3.0 * t).sin(),
+            ]
         })
         .collect();
     let spec = ::formats::c3d::C3dSpec {
@@ -55,7 +64,9 @@ pub fn run(quick: bool) -> Vec<Record> {
         analog: Some(::formats::c3d::AnalogSpec {
             labels: (0..channels).map(|i| format!("A{i}")).collect(),
             samples_per_frame: spf,
-            values: (0..frames * spf * channels).map(|i| (i % 1000) as f32 * 0.01).collect(),
+            values: (0..frames * spf * channels)
+                .map(|i| (i % 1000) as f32 * 0.01)
+                .collect(),
             scale: vec![1.0; channels],
         }),
         events: vec![],
@@ -64,7 +75,9 @@ pub fn run(quick: bool) -> Vec<Record> {
     if let Err(e) = ::formats::c3d::write(&mut c3d, &spec) {
         panic!("bench input: C3D write failed: {e}");
     }
-    let timing = time_runs(runs, || ::formats::c3d::read(c3d.as_slice()).map(|c| c.motion.frame_count()));
+    let timing = time_runs(runs, || {
+        ::formats::c3d::read(c3d.as_slice()).map(|c| c.motion.frame_count())
+    });
     out.push(
         Record::new("formats", "c3d_parse", timing)
             .with("mb_per_s", mb_per_s(c3d.len(), timing.median_ms))
