@@ -272,6 +272,8 @@ const CMU: &[(&str, CanonicalJoint)] = &[
     ("RightForeArm", C::RightElbow),
     ("RightHand", C::RightWrist),
     ("RThumb", C::RightThumb),
+    // Orchesis names a BVH End Site `<parent>_End`; the head's is the top of the head.
+    ("Head_End", C::HeadTop),
     // ASF/AMC bone names: a bone's name maps to the joint at its proximal end.
     ("root", C::Pelvis),
     ("lfemur", C::LeftHip),
@@ -348,6 +350,7 @@ const LAFAN1: &[(&str, CanonicalJoint)] = &[
     ("Spine2", C::SpineUpper),
     ("Neck", C::Neck),
     ("Head", C::Head),
+    ("Head_End", C::HeadTop),
     ("LeftShoulder", C::LeftClavicle),
     ("LeftArm", C::LeftShoulder),
     ("LeftForeArm", C::LeftElbow),
@@ -489,6 +492,35 @@ impl JointNaming {
     }
 }
 
+/// For each joint of `skeleton`, its canonical joint under `naming` (by name; for index-based
+/// layouts by position when the skeleton has exactly the layout's joint count). Each canonical joint
+/// is assigned at most once (the first match wins).
+pub fn canonical_joints(
+    skeleton: &crate::Skeleton,
+    naming: JointNaming,
+) -> Vec<Option<CanonicalJoint>> {
+    let joints = skeleton.joints();
+    let mut out: Vec<Option<CanonicalJoint>> = match naming.keypoint_layout() {
+        Some(layout) if layout.len() == joints.len() => layout.iter().copied().map(Some).collect(),
+        _ => joints.iter().map(|j| naming.canonical(&j.name)).collect(),
+    };
+    let mut seen = std::collections::HashSet::new();
+    for c in out.iter_mut() {
+        if let Some(j) = *c
+            && !seen.insert(j)
+        {
+            *c = None;
+        }
+    }
+    out
+}
+
+/// Index of each of the 15 HumanEva joints in `skeleton` (`None` where the convention lacks it).
+pub fn humaneva_indices(skeleton: &crate::Skeleton, naming: JointNaming) -> [Option<usize>; 15] {
+    let map = canonical_joints(skeleton, naming);
+    HUMANEVA_15.map(|h| map.iter().position(|c| *c == Some(h)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -508,6 +540,46 @@ mod tests {
             let absent = HUMANEVA_15.iter().filter(|j| !layout.contains(j)).count();
             assert_eq!(absent, missing, "{naming:?}");
         }
+    }
+
+    #[test]
+    fn humaneva_from_a_cmu_like_bvh_skeleton() {
+        use crate::{Joint, Skeleton};
+        let names = [
+            "Hips",
+            "LeftUpLeg",
+            "LeftLeg",
+            "LeftFoot",
+            "RightUpLeg",
+            "RightLeg",
+            "RightFoot",
+            "Spine",
+            "Neck",
+            "Head",
+            "Head_End",
+            "LeftArm",
+            "LeftForeArm",
+            "LeftHand",
+            "RightArm",
+            "RightForeArm",
+            "RightHand",
+        ];
+        let joints = names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| Joint {
+                name: (*n).into(),
+                parent: if i == 0 { None } else { Some(0) },
+                offset: nalgebra::Vector3::zeros(),
+                channels: vec![],
+                end_site: *n == "Head_End",
+            })
+            .collect();
+        let sk = Skeleton::new(joints).unwrap();
+        let idx = humaneva_indices(&sk, JointNaming::Cmu);
+        assert!(idx.iter().all(Option::is_some), "{idx:?}");
+        assert_eq!(idx[14], Some(10)); // head top = the head's End Site
+        assert_eq!(idx[0], Some(0));
     }
 
     #[test]

@@ -13,7 +13,9 @@ mod frame;
 mod model;
 mod skeleton;
 
-pub use canonical::{CanonicalJoint, HUMANEVA_15, JointNaming, KINECT_V2_NAMES};
+pub use canonical::{
+    CanonicalJoint, HUMANEVA_15, JointNaming, KINECT_V2_NAMES, canonical_joints, humaneva_indices,
+};
 pub use frame::{Axes, SourceFrame};
 pub use model::{Motion, MotionData};
 pub use skeleton::{Channel, Joint, Skeleton};
