@@ -244,3 +244,63 @@ fn same_positions(a: &Motion, b: &Motion) -> Result<(), TestCaseError> {
     }
     Ok(())
 }
+
+/// A reader that hands out the bytes in small, varying pieces, as sockets and decompressors do.
+struct Trickle<'a> {
+    data: &'a [u8],
+    sizes: Vec<usize>,
+    k: usize,
+}
+
+impl std::io::Read for Trickle<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let want = self.sizes[self.k % self.sizes.len()]
+            .min(buf.len())
+            .min(self.data.len());
+        self.k += 1;
+        buf[..want].copy_from_slice(&self.data[..want]);
+        self.data = &self.data[want..];
+        Ok(want)
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// The block scanner must give the same result however the input is split across reads.
+    #[test]
+    fn bvh_reads_the_same_in_any_pieces(m in channel_motion(), sizes in proptest::collection::vec(1usize..40, 1..8)) {
+        let mut out = Vec::new();
+        bvh::write(&mut out, &m).unwrap();
+        let opts = bvh::BvhOptions { metres_per_unit: Some(0.01), ..Default::default() };
+        let whole = bvh::read_with(out.as_slice(), &opts).unwrap().motion;
+        let pieces = bvh::read_with(Trickle { data: &out, sizes, k: 0 }, &opts).unwrap().motion;
+        prop_assert_eq!(whole, pieces);
+    }
+}
+
+/// A BVH larger than the 1 MiB scan block, read whole and in odd pieces, gives the written values.
+#[test]
+fn bvh_larger_than_a_block_round_trips() {
+    let m = formats::synth::humanoid_take(3_000, 120.0);
+    let mut out = Vec::new();
+    bvh::write(&mut out, &m).unwrap();
+    assert!(out.len() > 3 << 20, "only {} bytes", out.len());
+    let opts = bvh::BvhOptions {
+        metres_per_unit: Some(0.01),
+        ..Default::default()
+    };
+    let a = bvh::read_with(out.as_slice(), &opts).unwrap().motion;
+    let b = bvh::read_with(
+        Trickle {
+            data: &out,
+            sizes: vec![65_521, 7, 1 << 20, 3],
+            k: 0,
+        },
+        &opts,
+    )
+    .unwrap()
+    .motion;
+    assert_eq!(a.data, m.data);
+    assert_eq!(b.data, m.data);
+}
