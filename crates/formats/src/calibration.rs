@@ -1,5 +1,5 @@
-//! Camera calibration files: Pose2Sim TOML (`[cam_NN]` sections) and OpenCV FileStorage JSON
-//! (`camera_matrix`, `dist_coeffs`, `R` or `rvec`, `T` or `tvec`).
+//! Camera calibration files: Pose2Sim TOML (`[cam_NN]` sections) and OpenCV FileStorage JSON or
+//! YAML (`camera_matrix`, `dist_coeffs`, `R` or `rvec`, `T` or `tvec`).
 //!
 //! Conventions (both formats, stated once): extrinsics map world to camera, `p_camera = R · p_world + t`
 //! (OpenCV's `rvec`/`tvec`), with `rotation` a Rodrigues vector in radians and `translation` in metres.
@@ -165,8 +165,114 @@ pub fn write_pose2sim_toml(cams: &[Camera]) -> String {
 
 /// Reads one camera from OpenCV FileStorage JSON (`cv::FileStorage` with a `.json` name).
 pub fn read_opencv_json<R: Read>(r: R, name: &str) -> Result<Camera> {
-    const F: &str = "OpenCV JSON";
     let v: serde_json::Value = serde_json::from_reader(std::io::BufReader::new(r))?;
+    camera_from_opencv(&v, name, "OpenCV JSON")
+}
+
+/// Reads one camera from OpenCV FileStorage YAML (`%YAML:1.0`, `!!opencv-matrix` nodes with
+/// `rows`, `cols`, `dt`, `data`; flat top-level scalars). Only this subset of YAML is understood.
+pub fn read_opencv_yaml<R: Read>(mut r: R, name: &str) -> Result<Camera> {
+    const F: &str = "OpenCV YAML";
+    let mut text = String::new();
+    (&mut r).take(16 << 20).read_to_string(&mut text)?;
+    let mut root = serde_json::Map::new();
+    let mut current: Option<(String, serde_json::Map<String, serde_json::Value>)> = None;
+    let mut pending_data: Option<String> = None;
+    let flush =
+        |root: &mut serde_json::Map<String, serde_json::Value>,
+         cur: &mut Option<(String, serde_json::Map<String, serde_json::Value>)>| {
+            if let Some((k, m)) = cur.take() {
+                root.insert(k, serde_json::Value::Object(m));
+            }
+        };
+    let parse_list = |line: usize, list: &str| -> Result<serde_json::Value> {
+        let inner = list.trim().trim_start_matches('[').trim_end_matches(']');
+        let nums: Option<Vec<serde_json::Value>> = inner
+            .split(',')
+            .map(str::trim)
+            .filter(|t| !t.is_empty())
+            .map(|t| crate::num::parse_f64(t.as_bytes()).map(serde_json::Value::from))
+            .collect();
+        nums.map(serde_json::Value::Array)
+            .ok_or_else(|| Error::syntax(F, line, "a list of finite numbers", list))
+    };
+    for (i, raw) in text.lines().enumerate() {
+        let line_no = i + 1;
+        if let Some(acc) = pending_data.as_mut() {
+            acc.push_str(raw);
+            if raw.contains(']') {
+                let list = parse_list(line_no, acc)?;
+                if let Some((_, m)) = current.as_mut() {
+                    m.insert("data".into(), list);
+                }
+                pending_data = None;
+            }
+            continue;
+        }
+        let line = raw.trim_end();
+        if line.trim().is_empty()
+            || line.starts_with('%')
+            || line.trim() == "---"
+            || line.trim().starts_with('#')
+        {
+            continue;
+        }
+        let indented = line.starts_with([' ', '\t']);
+        let Some((key, value)) = line.trim().split_once(':') else {
+            return Err(Error::syntax(F, line_no, "`key: value`", line));
+        };
+        let (key, value) = (key.trim().to_owned(), value.trim());
+        if indented && current.is_some() {
+            if key == "data" {
+                if value.contains(']') {
+                    let list = parse_list(line_no, value)?;
+                    if let Some((_, m)) = current.as_mut() {
+                        m.insert("data".into(), list);
+                    }
+                } else {
+                    pending_data = Some(value.to_owned());
+                }
+            } else if let Some((_, m)) = current.as_mut() {
+                let v = value
+                    .parse::<u64>()
+                    .map(serde_json::Value::from)
+                    .unwrap_or_else(|_| value.into());
+                m.insert(key, v);
+            }
+            continue;
+        }
+        flush(&mut root, &mut current);
+        if value.starts_with("!!opencv-matrix") {
+            current = Some((key, serde_json::Map::new()));
+        } else if value.starts_with('[') {
+            root.insert(key, parse_list(line_no, value)?);
+        } else {
+            let v = crate::num::parse_f64(value.as_bytes())
+                .map(|x| {
+                    if x.fract() == 0.0 && x >= 0.0 {
+                        serde_json::Value::from(x as u64)
+                    } else {
+                        x.into()
+                    }
+                })
+                .unwrap_or_else(|| value.trim_matches('"').into());
+            root.insert(key, v);
+        }
+    }
+    if pending_data.is_some() {
+        return Err(Error::syntax(
+            F,
+            text.lines().count(),
+            "`]` closing the data list",
+            "",
+        ));
+    }
+    flush(&mut root, &mut current);
+    camera_from_opencv(&serde_json::Value::Object(root), name, F)
+}
+
+/// Builds a camera from the FileStorage tree (JSON, or YAML converted to the same shape).
+fn camera_from_opencv(v: &serde_json::Value, name: &str, f: &'static str) -> Result<Camera> {
     let mat = |keys: &[&str]| -> Option<(usize, usize, Vec<f64>)> {
         let m = keys.iter().find_map(|k| v.get(*k))?;
         let data: Vec<f64> = m
@@ -186,7 +292,7 @@ pub fn read_opencv_json<R: Read>(r: R, name: &str) -> Result<Camera> {
         (rows.checked_mul(cols) == Some(data.len()) && finite(&data)).then_some((rows, cols, data))
     };
     let Some((3, 3, k)) = mat(&["camera_matrix", "K", "cameraMatrix"]) else {
-        return Err(err(F, "a 3×3 `camera_matrix`"));
+        return Err(err(f, "a 3×3 `camera_matrix`"));
     };
     let distortion = mat(&["dist_coeffs", "distortion_coefficients", "D", "distCoeffs"])
         .map(|m| m.2)
@@ -197,12 +303,12 @@ pub fn read_opencv_json<R: Read>(r: R, name: &str) -> Result<Camera> {
             Rotation3::from_scaled_axis(Vector3::new(r[0], r[1], r[2]))
         }
         (None, None) => Rotation3::identity(),
-        _ => return Err(err(F, "`R` as 3×3 or `rvec` with 3 values")),
+        _ => return Err(err(f, "`R` as 3×3 or `rvec` with 3 values")),
     };
     let t = match mat(&["T", "tvec", "t"]) {
         Some((_, _, t)) if t.len() == 3 => Vector3::new(t[0], t[1], t[2]),
         None => Vector3::zeros(),
-        _ => return Err(err(F, "`T` with 3 values")),
+        _ => return Err(err(f, "`T` with 3 values")),
     };
     let w = v
         .get("image_width")
@@ -258,6 +364,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("cam_01"), "{e}");
+    }
+
+    #[test]
+    fn opencv_yaml_multiline_data() {
+        let doc = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 5.0e+02, 0., 3.2e+02, 0.,\n       5.0e+02, 2.4e+02, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -0.1, 0.01, 0., 0., 0. ]\nR: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\nT: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ 0., 0., 2. ]\n";
+        let c = read_opencv_yaml(doc.as_bytes(), "cam").unwrap();
+        assert_eq!(c.size, [640, 480]);
+        assert_eq!(c.distortion, vec![-0.1, 0.01, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            c.project_undistorted(&Vector3::new(0.2, 0.0, 0.0)).unwrap(),
+            [370.0, 240.0]
+        );
+        let e = read_opencv_yaml(
+            doc.replace("5.0e+02, 2.4e+02", "5.0e+02, x").as_bytes(),
+            "cam",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("line 10"), "{e}");
     }
 
     #[test]

@@ -37,6 +37,8 @@ fn c3d_file() -> Vec<u8> {
     out
 }
 
+const OPENCV_YAML: &str = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 320., 0.,\n      500., 240., 0., 0., 1. ]\ndist_coeffs: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -0.1, 0.01, 0., 0., 0. ]\n";
+
 /// Byte offset of the data section of an Intel C3D file (header word 9).
 fn data_start(c3d: &[u8]) -> usize {
     (usize::from(u16::from_le_bytes([c3d[16], c3d[17]])) - 1) * 512
@@ -56,6 +58,7 @@ fn all_readers(bytes: &[u8]) -> usize {
     ok += usize::from(keypoints::read_coco_results(bytes).is_ok());
     ok += usize::from(calibration::read_pose2sim_toml(bytes).is_ok());
     ok += usize::from(calibration::read_opencv_json(bytes, "c").is_ok());
+    ok += usize::from(calibration::read_opencv_yaml(bytes, "c").is_ok());
     ok
 }
 
@@ -79,6 +82,7 @@ fn valid_fixtures_are_valid() {
     assert!(c3d::read(c3d_file().as_slice()).is_ok());
     assert!(kinect::read((kinect_row(0) + &kinect_row(333_333)).as_bytes()).is_ok());
     assert!(calibration::read_pose2sim_toml(TOML.as_bytes()).is_ok());
+    assert!(calibration::read_opencv_yaml(OPENCV_YAML.as_bytes(), "c").is_ok());
 }
 
 #[test]
@@ -390,6 +394,11 @@ proptest! {
     #[test]
     fn fuzz_mutated_toml(bytes in mutate(TOML.as_bytes().to_vec())) {
         let _ = calibration::read_pose2sim_toml(bytes.as_slice());
+    }
+
+    #[test]
+    fn fuzz_mutated_opencv_yaml(bytes in mutate(OPENCV_YAML.as_bytes().to_vec())) {
+        let _ = calibration::read_opencv_yaml(bytes.as_slice(), "c");
     }
 
     #[test]
