@@ -1,7 +1,9 @@
 //! `orchesis bench formats`: BVH parse, C3D parse and MCAP write throughput on generated takes.
 //!
 //! Inputs are generated in memory before timing (the synthetic 31-joint humanoid of
-//! `formats::synth`), so the figures measure parsing and writing, not the disk.
+//! `formats::synth`), so the figures measure parsing and writing, not the disk. `mb_per_s` is
+//! wall-clock (median run); `cpu_mb_per_s` divides by the thread's on-CPU time instead, which is the
+//! one-core figure when the machine is shared.
 
 use std::io::Cursor;
 
@@ -9,6 +11,29 @@ use super::{Record, time_runs};
 
 fn mb_per_s(bytes: usize, median_ms: f64) -> f64 {
     bytes as f64 / 1e6 / (median_ms / 1e3)
+}
+
+/// Nanoseconds this thread has spent on a CPU (Linux `schedstat`), to report throughput per
+/// core-second when the machine is shared and wall-clock time includes waiting for a core.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// Times `f` like [`time_runs`] and also returns the mean CPU seconds per run (warm-up included).
+fn timed<T>(runs: usize, f: impl FnMut() -> T) -> (super::Timing, Option<f64>) {
+    let before = thread_cpu_ns();
+    let timing = time_runs(runs, f);
+    let cpu_secs = match (before, thread_cpu_ns()) {
+        (Some(a), Some(b)) if b > a => Some((b - a) as f64 / 1e9 / (timing.runs + 1) as f64),
+        _ => None,
+    };
+    (timing, cpu_secs)
+}
+
+/// MB per CPU-second, when the CPU time is known.
+fn cpu_mb_per_s(bytes: usize, cpu_secs: Option<f64>) -> Option<f64> {
+    cpu_secs.map(|s| bytes as f64 / 1e6 / s)
 }
 
 /// Runs the suite; `quick` uses smaller inputs and fewer runs.
@@ -27,11 +52,12 @@ pub fn run(quick: bool) -> Vec<Record> {
         metres_per_unit: Some(0.01),
         ..Default::default()
     };
-    let timing = time_runs(runs, || {
+    let (timing, cpu) = timed(runs, || {
         ::formats::bvh::read_with(bvh.as_slice(), &opts).map(|i| i.motion.frame_count())
     });
     out.push(
         Record::new("formats", "bvh_parse", timing)
+            .with("cpu_mb_per_s", cpu_mb_per_s(bvh.len(), cpu))
             .with("mb_per_s", mb_per_s(bvh.len(), timing.median_ms))
             .with("bytes", bvh.len())
             .with("frames", frames)
@@ -75,11 +101,12 @@ pub fn run(quick: bool) -> Vec<Record> {
     if let Err(e) = ::formats::c3d::write(&mut c3d, &spec) {
         panic!("bench input: C3D write failed: {e}");
     }
-    let timing = time_runs(runs, || {
+    let (timing, cpu) = timed(runs, || {
         ::formats::c3d::read(c3d.as_slice()).map(|c| c.motion.frame_count())
     });
     out.push(
         Record::new("formats", "c3d_parse", timing)
+            .with("cpu_mb_per_s", cpu_mb_per_s(c3d.len(), cpu))
             .with("mb_per_s", mb_per_s(c3d.len(), timing.median_ms))
             .with("bytes", c3d.len())
             .with("frames", frames)
@@ -92,7 +119,7 @@ pub fn run(quick: bool) -> Vec<Record> {
     let take = ::formats::synth::humanoid_take(frames, 120.0);
     let opts = ::formats::mcap_export::McapOptions::default();
     let mut last = (0u64, 0usize);
-    let timing = time_runs(runs, || {
+    let (timing, cpu) = timed(runs, || {
         let mut file = Cursor::new(Vec::with_capacity(64 << 20));
         match ::formats::mcap_export::write(&mut file, &take, &opts) {
             Ok(stats) => last = (stats.payload_bytes, file.get_ref().len()),
@@ -103,6 +130,7 @@ pub fn run(quick: bool) -> Vec<Record> {
     out.push(
         Record::new("formats", "mcap_write", timing)
             .with("mb_per_s", mb_per_s(payload as usize, timing.median_ms))
+            .with("cpu_mb_per_s", cpu_mb_per_s(payload as usize, cpu))
             .with("file_mb_per_s", mb_per_s(file_bytes, timing.median_ms))
             .with("payload_bytes", payload)
             .with("file_bytes", file_bytes)
