@@ -255,7 +255,21 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
             t_ns % 1_000_000_000
         );
         let locals = m.world_local_transforms(f)?;
-        let world = m.world_positions(f)?;
+        // For channel data the world positions are the composed local transforms (one FK pass
+        // instead of two); position data carries them directly.
+        let world: Vec<Vector3<f64>> = if is_positions {
+            m.world_positions(f)?
+        } else {
+            let mut globals: Vec<nalgebra::Isometry3<f64>> = Vec::with_capacity(locals.len());
+            for (i, l) in locals.iter().enumerate() {
+                let g = match joints[i].parent {
+                    Some(p) => globals[p] * l,
+                    None => *l,
+                };
+                globals.push(g);
+            }
+            globals.iter().map(|g| g.translation.vector).collect()
+        };
         let finite = |i: usize| world[i].iter().all(|c| c.is_finite());
 
         // foxglove.FrameTransforms: every joint whose pose is known in this frame.
