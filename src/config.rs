@@ -23,8 +23,10 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Run the HTTP API (and, later, embedded workers).
+    /// Run the HTTP API and embedded workers.
     Serve(ServeArgs),
+    /// Run workers only (any number of `work` and `serve` processes may share one store).
+    Work(WorkArgs),
     /// Apply database migrations and exit.
     Migrate(StoreArgs),
     /// Validate the configuration, print it (passwords redacted) and exit.
@@ -91,10 +93,42 @@ impl StoreArgs {
     }
 }
 
+/// How many jobs run at once in this process.
+#[derive(Debug, Clone, Args)]
+pub struct WorkerArgs {
+    /// Workers in this process (0: none). Default: the number of CPU cores.
+    #[arg(long, env = "ORCHESIS_WORKERS")]
+    pub workers: Option<usize>,
+    /// Seconds a worker's lease on a job lasts without a heartbeat.
+    #[arg(long, env = "ORCHESIS_JOB_LEASE_SECS", default_value_t = 10)]
+    pub job_lease_secs: u64,
+}
+
+impl WorkerArgs {
+    pub fn pool_config(&self) -> crate::worker::PoolConfig {
+        let mut config = crate::worker::PoolConfig::default();
+        if let Some(n) = self.workers {
+            config.workers = n;
+        }
+        config.lease = Duration::from_secs(self.job_lease_secs.max(1));
+        config
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct WorkArgs {
+    #[command(flatten)]
+    pub store: StoreArgs,
+    #[command(flatten)]
+    pub worker: WorkerArgs,
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct ServeArgs {
     #[command(flatten)]
     pub store: StoreArgs,
+    #[command(flatten)]
+    pub worker: WorkerArgs,
     /// Address to listen on; port 0 picks a free port.
     #[arg(long, env = "ORCHESIS_LISTEN", default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,

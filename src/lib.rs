@@ -6,6 +6,7 @@ pub mod config;
 pub mod http;
 pub mod metrics;
 pub mod state;
+pub mod worker;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -57,16 +58,26 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
         settings: Arc::new(Settings::from_args(args)),
         metrics: Arc::new(metrics::Metrics::default()),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(args.max_concurrent_uploads)),
+        job_wake: Arc::new(tokio::sync::Notify::new()),
     })
 }
 
-/// Serves `state` on `listener` until `shutdown` resolves, then finishes requests in flight.
-/// Also sweeps expired uploads every minute.
+/// Serves `state` on `listener` with `pool` workers until `shutdown` resolves, then finishes
+/// requests in flight and lets running jobs finish (within the pool's grace period). Also
+/// sweeps expired uploads every minute.
 pub async fn serve(
     state: AppState,
     listener: TcpListener,
+    pool: worker::PoolConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let workers = tokio::spawn(worker::run_pool(
+        state.store.clone(),
+        pool,
+        state.job_wake.clone(),
+        stop_rx,
+    ));
     let sweeper = {
         let state = state.clone();
         tokio::spawn(async move {
@@ -86,6 +97,8 @@ pub async fn serve(
         .with_graceful_shutdown(shutdown)
         .await;
     sweeper.abort();
+    let _ = stop_tx.send(true);
+    let _ = workers.await;
     store.close().await;
     result.context("serving HTTP")
 }

@@ -43,7 +43,30 @@ async fn run(command: Command) -> anyhow::Result<()> {
             let addr = listener.local_addr()?;
             println!("orchesis listening on http://{addr}");
             tracing::info!(%addr, database = %store::redact_url(&args.store.database_url()), "serving");
-            orchesis::serve(state, listener, shutdown_signal()).await
+            orchesis::serve(
+                state,
+                listener,
+                args.worker.pool_config(),
+                shutdown_signal(),
+            )
+            .await
+        }
+        Command::Work(args) => {
+            let store = orchesis::open_store(&args.store).await?;
+            let config = args.worker.pool_config();
+            println!("orchesis worker pool running {} workers", config.workers);
+            let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+            let pool = tokio::spawn(orchesis::worker::run_pool(
+                store.clone(),
+                config,
+                std::sync::Arc::new(tokio::sync::Notify::new()),
+                stop_rx,
+            ));
+            shutdown_signal().await;
+            let _ = stop_tx.send(true);
+            let _ = pool.await;
+            store.close().await;
+            Ok(())
         }
         Command::Migrate(args) => {
             orchesis::open_store(&args).await?;

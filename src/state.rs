@@ -41,4 +41,6 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Bounds the uploads that receive data at the same time.
     pub upload_slots: Arc<Semaphore>,
+    /// Wakes this process's idle workers when a job is enqueued here.
+    pub job_wake: Arc<tokio::sync::Notify>,
 }

@@ -4,6 +4,7 @@
 pub mod auth;
 pub mod error;
 mod extract;
+mod jobs;
 mod meta;
 pub mod openapi;
 mod resources;
@@ -47,6 +48,10 @@ pub fn app(state: AppState) -> Router {
         .route("/api/v1/tokens", get(tokens::list).post(tokens::create))
         .route("/api/v1/tokens/{id}/revoke", post(tokens::revoke))
         .route("/api/v1/audit", get(meta::audit))
+        .route("/api/v1/jobs", get(jobs::list).post(jobs::create))
+        .route("/api/v1/jobs/{id}", get(jobs::get))
+        .route("/api/v1/jobs/{id}/cancel", post(jobs::cancel))
+        .route("/api/v1/jobs/{id}/result", get(jobs::result))
         .layer(DefaultBodyLimit::max(settings.json_body_limit))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
@@ -57,6 +62,7 @@ pub fn app(state: AppState) -> Router {
     // take hours for one file), but each request body is bounded.
     let media_api = uploads::routes()
         .merge(uploads::download_routes())
+        .route("/api/v1/jobs/{id}/events", get(jobs::events))
         .layer(DefaultBodyLimit::disable())
         .layer(RequestBodyLimitLayer::new(settings.chunk_body_limit));
 

@@ -63,7 +63,7 @@ impl TestServer {
             argv.push(db.url.clone());
         }
         // Tests run on small disks too: no headroom unless a test asks for it.
-        if !extra.iter().any(|a| *a == "--min-free-bytes") {
+        if !extra.contains(&"--min-free-bytes") {
             argv.extend(["--min-free-bytes".to_owned(), "0".to_owned()]);
         }
         argv.extend(extra.iter().map(|s| s.to_string()));
@@ -79,6 +79,7 @@ impl TestServer {
         scratch: Option<store::testing::ScratchDb>,
     ) -> Self {
         let state = orchesis::build_state(&args).await.expect("state builds");
+        let pool = args.worker.pool_config();
         let admin = state
             .store
             .create_token("test", "admin", &[store::Scope::Admin])
@@ -93,7 +94,7 @@ impl TestServer {
         let addr = listener.local_addr().expect("addr");
         let (tx, rx) = oneshot::channel::<()>();
         let task = tokio::spawn(async move {
-            orchesis::serve(state, listener, async move {
+            orchesis::serve(state, listener, pool, async move {
                 let _ = rx.await;
             })
             .await

@@ -5,5 +5,6 @@ mod helpers;
 mod auth;
 mod bad_input;
 mod cli;
+mod jobs;
 mod resources;
 mod tus;

@@ -375,14 +375,16 @@ impl Store {
     }
 
     /// Records a failed attempt: back to `queued` after a backoff, or `dead` once the job has
-    /// used its attempts. `unit_random` ∈ [0, 1) drives the jitter. Returns the new state, or
-    /// `None` if `owner` no longer held the lease.
+    /// used its attempts; `failed` at once when `retryable` is false (an error no retry can
+    /// fix). `unit_random` ∈ [0, 1) drives the jitter. Returns the new state, or `None` if
+    /// `owner` no longer held the lease.
     pub async fn fail(
         &self,
         id: Uuid,
         owner: &str,
         error: &str,
         unit_random: f64,
+        retryable: bool,
     ) -> Result<Option<JobState>, StoreError> {
         let now = now_ms();
         let mut tx = self.begin_write().await?;
@@ -397,7 +399,9 @@ impl Store {
             return Ok(None);
         };
         let error: String = error.chars().take(4000).collect();
-        let state = if attempts >= max_attempts {
+        let state = if !retryable {
+            JobState::Failed
+        } else if attempts >= max_attempts {
             JobState::Dead
         } else {
             JobState::Queued
@@ -411,7 +415,7 @@ impl Store {
         .bind(state.to_string())
         .bind(error)
         .bind(run_after)
-        .bind((state == JobState::Dead).then_some(now))
+        .bind((state != JobState::Queued).then_some(now))
         .bind(now)
         .bind(id.to_string())
         .execute(&mut *tx)

@@ -851,7 +851,7 @@ async fn queue_retries_then_dead_letters(store: Store) {
         assert_eq!(claimed.attempts, attempt);
         let before = store::now_ms();
         let state = store
-            .fail(job.id, "w", &format!("boom {attempt}"), 0.0)
+            .fail(job.id, "w", &format!("boom {attempt}"), 0.0, true)
             .await
             .unwrap()
             .unwrap();
@@ -874,6 +874,22 @@ async fn queue_retries_then_dead_letters(store: Store) {
     assert!(
         store.claim("w", 60_000).await.unwrap().is_none(),
         "dead jobs stay dead"
+    );
+    // An error no retry can fix fails the job at once.
+    let job = store
+        .enqueue("t", NewJob::new(JobKind::Import, serde_json::json!({})))
+        .await
+        .unwrap();
+    store.claim("w", 60_000).await.unwrap().unwrap();
+    let state = store
+        .fail(job.id, "w", "unsupported", 0.5, false)
+        .await
+        .unwrap();
+    assert_eq!(state, Some(JobState::Failed));
+    assert_eq!(
+        store.fail(job.id, "w", "again", 0.5, true).await.unwrap(),
+        None,
+        "no lease any more"
     );
 }
 

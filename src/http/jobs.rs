@@ -1,0 +1,162 @@
+//! Jobs over HTTP: enqueue, inspect, cancel, read results, and follow progress (SSE).
+
+use std::convert::Infallible;
+use std::time::Duration;
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures_util::Stream;
+use serde::Deserialize;
+use store::jobs::{Job, JobKind, JobState, NewJob};
+use uuid::Uuid;
+
+use super::auth::{Read, Upload};
+use super::error::{ApiError, ApiResult};
+use super::extract::{ApiJson, ApiPath, ApiQuery};
+use crate::state::AppState;
+
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CreateJob {
+    pub kind: JobKind,
+    #[serde(default)]
+    #[schema(value_type = Object)]
+    pub params: serde_json::Value,
+    /// Content hashes of the inputs.
+    #[serde(default)]
+    pub inputs: Vec<String>,
+    #[serde(default)]
+    pub priority: i64,
+    /// Attempts before the job is dead (default 5).
+    pub max_attempts: Option<i64>,
+}
+
+pub async fn create(
+    State(state): State<AppState>,
+    Upload(actor): Upload,
+    ApiJson(body): ApiJson<CreateJob>,
+) -> ApiResult<(StatusCode, Json<Job>)> {
+    let params = if body.params.is_null() {
+        serde_json::json!({})
+    } else {
+        body.params
+    };
+    if !params.is_object() {
+        return Err(ApiError::invalid(vec![store::FieldError::new(
+            "/params",
+            "must be a JSON object",
+        )]));
+    }
+    let new = NewJob {
+        kind: body.kind,
+        params,
+        inputs: body.inputs,
+        priority: body.priority,
+        max_attempts: body.max_attempts.unwrap_or(5),
+        algorithm_version: 1,
+    };
+    let job = state.store.enqueue(&actor.id, new).await?;
+    state.job_wake.notify_one();
+    Ok((StatusCode::CREATED, Json(job)))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ListJobs {
+    state: Option<JobState>,
+    cursor: Option<Uuid>,
+    limit: Option<u32>,
+}
+
+pub async fn list(
+    State(state): State<AppState>,
+    _: Read,
+    ApiQuery(q): ApiQuery<ListJobs>,
+) -> ApiResult<Json<Vec<Job>>> {
+    Ok(Json(
+        state
+            .store
+            .list_jobs(q.state, q.cursor, q.limit.unwrap_or(100))
+            .await?,
+    ))
+}
+
+pub async fn get(
+    State(state): State<AppState>,
+    _: Read,
+    ApiPath(id): ApiPath<Uuid>,
+) -> ApiResult<Json<Job>> {
+    Ok(Json(state.store.get_job(id).await?))
+}
+
+pub async fn cancel(
+    State(state): State<AppState>,
+    Upload(actor): Upload,
+    ApiPath(id): ApiPath<Uuid>,
+) -> ApiResult<Json<Job>> {
+    Ok(Json(state.store.cancel_job(&actor.id, id).await?))
+}
+
+pub async fn result(
+    State(state): State<AppState>,
+    _: Read,
+    ApiPath(id): ApiPath<Uuid>,
+) -> ApiResult<Json<serde_json::Value>> {
+    let job = state.store.get_job(id).await?;
+    match state.store.job_result(&job.result_key).await? {
+        Some(value) if job.state == JobState::Succeeded => Ok(Json(value)),
+        _ => Err(ApiError::conflict(
+            "no-result",
+            format!("job {id} has no result yet (it is {})", job.state),
+        )),
+    }
+}
+
+/// `GET /api/v1/jobs/{id}/events`: Server-Sent Events with the job each time its state or
+/// progress changes; the stream ends when the job does.
+pub async fn events(
+    State(state): State<AppState>,
+    _: Read,
+    ApiPath(id): ApiPath<Uuid>,
+) -> ApiResult<Sse<impl Stream<Item = Result<Event, Infallible>>>> {
+    let first = state.store.get_job(id).await?;
+    let store = state.store.clone();
+    let stream = futures_util::stream::unfold(
+        (Some(first), None::<String>, false),
+        move |(next, last, done)| {
+            let store = store.clone();
+            async move {
+                if done {
+                    return None;
+                }
+                let mut job = next;
+                loop {
+                    let current = match job.take() {
+                        Some(j) => j,
+                        None => {
+                            tokio::time::sleep(Duration::from_millis(250)).await;
+                            match store.get_job(id).await {
+                                Ok(j) => j,
+                                Err(e) => {
+                                    tracing::warn!(error = %e, "job events: reading the job failed");
+                                    return None;
+                                }
+                            }
+                        }
+                    };
+                    let text = serde_json::to_string(&current).unwrap_or_default();
+                    let finished = !matches!(current.state, JobState::Queued | JobState::Running);
+                    if last.as_deref() != Some(text.as_str()) || finished {
+                        let event = Event::default()
+                            .event(if finished { "done" } else { "progress" })
+                            .data(text.clone());
+                        return Some((Ok(event), (None, Some(text), finished)));
+                    }
+                }
+            }
+        },
+    );
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+}
