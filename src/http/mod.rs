@@ -4,7 +4,7 @@
 pub mod auth;
 pub mod error;
 mod extract;
-mod jobs;
+pub mod jobs;
 mod meta;
 pub mod openapi;
 mod resources;

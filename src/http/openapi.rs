@@ -338,6 +338,77 @@ fn build() -> OpenApi {
             .response("200", empty("The bytes; Repr-Digest carries the SHA-256")),
     );
     paths.add_path_operation(
+        "/api/v1/jobs",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("jobs")
+            .operation_id(Some("create_job"))
+            .summary(Some("Enqueue a job (scope upload)".to_owned()))
+            .request_body(Some(
+                RequestBodyBuilder::new()
+                    .required(Some(Required::True))
+                    .content("application/json", json_ref("CreateJob"))
+                    .build(),
+            ))
+            .response(
+                "201",
+                ResponseBuilder::new()
+                    .description("Queued")
+                    .content("application/json", json_ref("Job"))
+                    .build(),
+            )
+            .response("422", problem_response("Unknown kind or bad parameters")),
+    );
+    paths.add_path_operation(
+        "/api/v1/jobs",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("jobs")
+            .operation_id(Some("list_jobs"))
+            .summary(Some("List jobs; `state`, `cursor`, `limit`".to_owned()))
+            .response("200", empty("Jobs in creation order")),
+    );
+    for (path, id, what) in [
+        (
+            "/api/v1/jobs/{id}",
+            "get_job",
+            "The job: state, attempts, progress, last error",
+        ),
+        (
+            "/api/v1/jobs/{id}/result",
+            "job_result",
+            "The result of a succeeded job (409 before)",
+        ),
+        (
+            "/api/v1/jobs/{id}/events",
+            "job_events",
+            "Server-Sent Events: `progress` on each change, `done` at the end",
+        ),
+    ] {
+        paths.add_path_operation(
+            path,
+            vec![HttpMethod::Get],
+            OperationBuilder::new()
+                .tag("jobs")
+                .operation_id(Some(id))
+                .parameter(id_param("job"))
+                .response("200", empty(what)),
+        );
+    }
+    paths.add_path_operation(
+        "/api/v1/jobs/{id}/cancel",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("jobs")
+            .operation_id(Some("cancel_job"))
+            .parameter(id_param("job"))
+            .response(
+                "200",
+                empty("Cancelled (a running job stops at its next heartbeat)"),
+            )
+            .response("409", problem_response("Already finished")),
+    );
+    paths.add_path_operation(
         "/api/v1/tokens",
         vec![HttpMethod::Get, HttpMethod::Post],
         OperationBuilder::new()
@@ -394,6 +465,15 @@ fn build() -> OpenApi {
     }
     let mut nested = Vec::new();
     <Problem as ToSchema>::schemas(&mut nested);
+    nested.push((
+        "Job".to_owned(),
+        <store::jobs::Job as PartialSchema>::schema(),
+    ));
+    nested.push((
+        "CreateJob".to_owned(),
+        <super::jobs::CreateJob as PartialSchema>::schema(),
+    ));
+    <store::jobs::Job as ToSchema>::schemas(&mut nested);
     <CameraData as ToSchema>::schemas(&mut nested);
     <AssetData as ToSchema>::schemas(&mut nested);
     for (name, schema) in nested {

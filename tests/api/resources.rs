@@ -196,10 +196,16 @@ async fn operations_endpoints() {
         "/api/v1/cameras/{id}",
         "/api/v1/uploads/{id}",
         "/api/v1/takes/{id}/assets/{name}",
+        "/api/v1/jobs/{id}/events",
     ] {
         assert!(doc["paths"].get(path).is_some(), "OpenAPI lacks {path}");
     }
-    assert!(doc["components"]["schemas"].get("CameraData").is_some());
+    for schema in ["CameraData", "Job", "CreateJob", "Problem", "TakeRecord"] {
+        assert!(
+            doc["components"]["schemas"].get(schema).is_some(),
+            "OpenAPI lacks schema {schema}"
+        );
+    }
     let r = server
         .client
         .get(server.url("/api/docs"))
