@@ -4,5 +4,6 @@ mod helpers;
 
 mod auth;
 mod bad_input;
+mod crash;
 mod resources;
 mod tus;
