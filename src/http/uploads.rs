@@ -379,6 +379,7 @@ async fn load_live(state: &AppState, id: Uuid) -> ApiResult<store::Upload> {
         StoreError::NotFound { .. } => ApiError::not_found(format!("upload {id} does not exist")),
         other => other.into(),
     })?;
+    let upload = recover_published(state, upload).await?;
     if upload.asset_id.is_none() && upload.expires_at.0 < store::now_ms() {
         return Err(ApiError::new(
             StatusCode::GONE,
@@ -387,6 +388,40 @@ async fn load_live(state: &AppState, id: Uuid) -> ApiResult<store::Upload> {
         ));
     }
     Ok(upload)
+}
+
+/// Finishes the bookkeeping of an upload whose blob was published by a server that died
+/// before it recorded the asset: `finalize` removes the upload file after linking the blob,
+/// and `complete_upload` runs after that, so a crash in between leaves a row without an
+/// asset and without a file, which would otherwise answer 404 forever. If the upload
+/// declared its SHA-256 and that blob exists with the declared length, the upload is done;
+/// recording it is idempotent, so a concurrent finalize in this process is harmless.
+async fn recover_published(state: &AppState, upload: store::Upload) -> ApiResult<store::Upload> {
+    if upload.asset_id.is_some() {
+        return Ok(upload);
+    }
+    match state
+        .blobs
+        .uploads()
+        .offset(&UploadId::from_uuid(upload.id))
+        .await
+    {
+        Err(BlobError::UploadNotFound(_)) => {}
+        _ => return Ok(upload),
+    }
+    let Some(Ok(digest)) = upload.sha256.as_deref().map(Sha256Digest::from_hex) else {
+        return Ok(upload);
+    };
+    match state.blobs.len(&digest).await {
+        Ok(len) if len == upload.length as u64 => {}
+        _ => return Ok(upload),
+    }
+    tracing::info!(upload = %upload.id, "recording an upload whose blob an earlier run published");
+    state
+        .store
+        .complete_upload("recovery", upload.id, &digest.to_hex(), upload.length)
+        .await?;
+    Ok(state.store.get_upload(upload.id).await?)
 }
 
 /// The durable offset of an upload: its full length once it became an asset.
