@@ -3,6 +3,8 @@
 //! Each suite returns [`Record`]s; the CLI prints one JSON object per line. Suites own
 //! their cases; this module owns timing and the output shape only.
 
+pub mod ingest;
+
 use std::time::Instant;
 
 use serde_json::{Map, Value};
@@ -96,13 +98,13 @@ pub fn time_runs<T>(runs: usize, mut f: impl FnMut() -> T) -> Timing {
 }
 
 /// The suites `orchesis bench` knows. Each suite module adds itself here.
-pub const SUITES: &[&str] = &[];
+pub const SUITES: &[&str] = &["ingest"];
 
 /// Runs one suite by name; `quick` shrinks run counts (for smoke tests in CI).
 pub fn run_suite(name: &str, quick: bool) -> anyhow::Result<Vec<Record>> {
-    let _ = quick;
     match name {
         // Suites register here, e.g. `"geometry" => Ok(geometry::run(quick))`.
+        "ingest" => ingest::run(quick),
         other => anyhow::bail!(
             "unknown bench suite `{other}`; known suites: {}",
             SUITES.join(", ")
