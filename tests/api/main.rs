@@ -5,5 +5,6 @@ mod helpers;
 mod auth;
 mod bad_input;
 mod crash;
+mod interop;
 mod resources;
 mod tus;
