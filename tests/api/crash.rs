@@ -378,9 +378,11 @@ async fn crash_sigkill_20_times_loses_no_acknowledged_byte() {
                 worker_rng,
             )));
         }
-        if lifetime < KILLS {
+        // Lifetimes 0..KILLS end in a SIGKILL; the last one runs until every upload is done.
+        let kill_at = thresholds.get(lifetime).copied();
+        if let Some(threshold) = kill_at {
             let deadline = Instant::now() + Duration::from_secs(120);
-            while counters.sent.load(Ordering::SeqCst) < thresholds[lifetime]
+            while counters.sent.load(Ordering::SeqCst) < threshold
                 && !tasks.iter().all(|t| t.is_finished())
             {
                 assert!(Instant::now() < deadline, "no progress for 120 s");
@@ -399,7 +401,7 @@ async fn crash_sigkill_20_times_loses_no_acknowledged_byte() {
                 Err(e) => panic!("lifetime {lifetime}: {e}"),
             }
         }
-        if lifetime < KILLS {
+        if kill_at.is_some() {
             server = start(&data_dir, &log).await;
         }
     }
