@@ -72,11 +72,16 @@ pub enum TokenCommand {
 #[derive(Debug, Clone, Args)]
 pub struct StoreArgs {
     /// Directory for the embedded database, blobs and uploads in flight.
-    #[arg(long, env = "ORCHESIS_DATA_DIR", default_value = "./data")]
+    #[arg(
+        long,
+        global = true,
+        env = "ORCHESIS_DATA_DIR",
+        default_value = "./data"
+    )]
     pub data_dir: PathBuf,
     /// Database URL: `sqlite://PATH` or `postgres://USER@HOST/DB`. Default: SQLite at
     /// DATA_DIR/orchesis.db.
-    #[arg(long, env = "ORCHESIS_DATABASE_URL")]
+    #[arg(long, global = true, env = "ORCHESIS_DATABASE_URL")]
     pub database_url: Option<String>,
 }
 

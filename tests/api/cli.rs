@@ -24,17 +24,20 @@ fn run(args: &[&str]) -> (bool, String, String) {
     )
 }
 
-#[tokio::test]
+// Multi-threaded: the child commands are waited for synchronously, and the in-process
+// server (with its workers) must keep running meanwhile.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn admin_tokens_while_the_server_runs() {
     let server = TestServer::start().await;
     let dir = server.data_path();
     let dir = dir.to_str().unwrap();
+    // The store flags may follow the subcommand, as in `serve`.
     let (ok, out, err) = run(&[
         "admin",
-        "--data-dir",
-        dir,
         "token",
         "create",
+        "--data-dir",
+        dir,
         "--scope",
         "read,upload",
         "--name",

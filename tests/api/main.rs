@@ -5,6 +5,8 @@ mod helpers;
 mod auth;
 mod bad_input;
 mod cli;
+mod crash;
+mod interop;
 mod jobs;
 mod resources;
 mod tus;
