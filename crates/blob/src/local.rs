@@ -36,7 +36,24 @@ struct Inner {
     tmp_counter: AtomicU64,
     stats: StatsCell,
     /// Running SHA-256 per upload, valid for the byte count it records (see `upload.rs`).
-    upload_hashes: Mutex<HashMap<UploadId, (u64, Sha256)>>,
+    upload_hashes: Mutex<HashMap<UploadId, (u64, HashState)>>,
+}
+
+/// An upload's running hash: ready, or still catching up on its own thread.
+#[derive(Debug)]
+pub(crate) enum HashState {
+    Ready(Sha256),
+    Pending(crate::sink::PendingHash),
+}
+
+impl HashState {
+    /// The hash, waiting for it if it is still being computed.
+    pub(crate) fn resolve(self) -> Option<Sha256> {
+        match self {
+            Self::Ready(h) => Some(h),
+            Self::Pending(p) => p.wait(),
+        }
+    }
 }
 
 /// Blob count and bytes: one lazy scan on first use, then adjusted by this process's own
@@ -134,7 +151,7 @@ impl LocalStore {
         &self.inner.uploads
     }
 
-    pub(crate) fn upload_hashes(&self) -> &Mutex<HashMap<UploadId, (u64, Sha256)>> {
+    pub(crate) fn upload_hashes(&self) -> &Mutex<HashMap<UploadId, (u64, HashState)>> {
         &self.inner.upload_hashes
     }
 

@@ -78,12 +78,69 @@ impl SpaceWatch {
     }
 }
 
+/// A running SHA-256 on its own thread, fed the bytes in the order they were written. Used by
+/// uploads: a tus chunk is acknowledged once its bytes are fsynced, and the hash (needed only
+/// when the upload completes) catches up behind, so the acknowledgement waits for
+/// max(write, hash) + fsync rather than hash + fsync. Written by hand on a std thread and a
+/// bounded channel because no crate offers a "hash behind the writer" primitive; the bound
+/// (64 MiB) keeps memory fixed when hashing is slower than the disk.
+#[derive(Debug)]
+pub(crate) struct HashLane {
+    tx: std::sync::mpsc::SyncSender<Vec<u8>>,
+    handle: std::thread::JoinHandle<Option<Sha256>>,
+}
+
+/// How many buffers (of about [`DISPATCH_BYTES`]) may wait for the hash thread.
+const LANE_DEPTH: usize = 64;
+
+impl HashLane {
+    /// Continues hashing from `start`, which may itself still be catching up (the previous
+    /// append's lane): the new thread waits for it, so the next chunk is accepted at once.
+    /// `None` if no thread can be started.
+    pub(crate) fn spawn(start: crate::local::HashState) -> Option<Self> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(LANE_DEPTH);
+        let handle = std::thread::Builder::new()
+            .name("upload-hash".into())
+            .spawn(move || {
+                let mut hasher = start.resolve();
+                for buf in rx {
+                    if let Some(h) = hasher.as_mut() {
+                        h.update(&buf);
+                    }
+                }
+                hasher
+            })
+            .ok()?;
+        Some(Self { tx, handle })
+    }
+
+    /// Closes the lane; the returned handle yields the hash of everything sent.
+    pub(crate) fn close(self) -> PendingHash {
+        drop(self.tx);
+        PendingHash(self.handle)
+    }
+}
+
+/// A hash still being computed by a closed [`HashLane`].
+#[derive(Debug)]
+pub(crate) struct PendingHash(std::thread::JoinHandle<Option<Sha256>>);
+
+impl PendingHash {
+    /// Waits for the hash; `None` if it was lost (its thread panicked).
+    pub(crate) fn wait(self) -> Option<Sha256> {
+        self.0.join().ok().flatten()
+    }
+}
+
 /// The state a blocking write task owns: the file, the running hash and the reusable buffer.
 #[derive(Debug)]
 pub(crate) struct Job {
     pub(crate) file: File,
     /// `None` once a write failed part-way: the file and any hash would no longer agree.
     pub(crate) hasher: Option<Sha256>,
+    /// For uploads: the hash runs on its own thread behind the writes (then `hasher` is
+    /// `None`). Dropped when a write fails, for the same reason.
+    pub(crate) lane: Option<HashLane>,
     /// File length implied by the successful writes (start offset plus bytes written).
     pub(crate) written: u64,
     pub(crate) path: PathBuf,
@@ -106,6 +163,7 @@ impl Job {
             Ok(()) => self.written += n,
             Err(e) => {
                 self.hasher = None;
+                self.lane = None;
                 self.error = Some(io_err("write", &self.path, e));
             }
         }
@@ -114,6 +172,14 @@ impl Job {
     /// Writes the buffer while a scoped thread hashes it, so a chunk costs the slower of the
     /// two rather than their sum. Falls back to hashing in line if no thread can be spawned.
     fn write_and_hash(&mut self) -> io::Result<()> {
+        if let Some(lane) = &self.lane {
+            self.file.write_all(&self.buf)?;
+            if lane.tx.send(self.buf.clone()).is_err() {
+                // The hash thread is gone (it panicked): the upload will be re-hashed from disk.
+                self.lane = None;
+            }
+            return Ok(());
+        }
         let (buf, file) = (&self.buf, &mut self.file);
         let Some(hasher) = self.hasher.as_mut() else {
             return file.write_all(buf);
@@ -181,6 +247,7 @@ impl Sink {
         let job = Job {
             file,
             hasher,
+            lane: None,
             written: start,
             path,
             buf: Vec::new(),
@@ -193,6 +260,21 @@ impl Sink {
             accepted: start,
             poisoned: false,
         }
+    }
+
+    /// Like [`Sink::new`], but hashing on a [`HashLane`] behind the writes.
+    pub(crate) fn with_lane(
+        file: File,
+        lane: Option<HashLane>,
+        start: u64,
+        path: PathBuf,
+        space: SpaceWatch,
+    ) -> Self {
+        let mut sink = Self::new(file, None, start, path, space);
+        if let State::Idle(job) = &mut sink.state {
+            job.lane = lane;
+        }
+        sink
     }
 
     /// Start offset plus every byte accepted by `write` (some may still be buffered).

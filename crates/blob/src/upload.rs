@@ -16,8 +16,8 @@ use sha2::{Digest as _, Sha256};
 use uuid::Uuid;
 
 use crate::error::{BlobError, Result, io_err};
-use crate::local::{LocalStore, blocking, sync_dir};
-use crate::sink::{Sink, ensure_space};
+use crate::local::{HashState, LocalStore, blocking, sync_dir};
+use crate::sink::{HashLane, Sink, ensure_space};
 use crate::{BlobInfo, Sha256Digest};
 
 /// An upload's id: a UUID, printed hyphenated and lowercase; the only input that names an
@@ -99,25 +99,39 @@ impl UploadArea {
     }
 
     /// Takes the kept hash state if it describes exactly `len` bytes.
+    /// The running hash of an upload whose file is `len` bytes long, if this process has it
+    /// (waiting for it if it is still catching up). Call on a blocking thread.
     fn take_state(&self, id: &UploadId, len: u64) -> Option<Sha256> {
-        let mut map = self
-            .store
-            .upload_hashes()
-            .lock()
-            .unwrap_or_else(|e| e.into_inner());
-        match map.remove(id) {
-            Some((offset, hasher)) if offset == len => Some(hasher),
+        self.take_raw_state(id, len).and_then(HashState::resolve)
+    }
+
+    /// Like `take_state`, without waiting for a hash that is still catching up.
+    fn take_raw_state(&self, id: &UploadId, len: u64) -> Option<HashState> {
+        let entry = {
+            let mut map = self
+                .store
+                .upload_hashes()
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            map.remove(id)
+        };
+        match entry {
+            Some((offset, state)) if offset == len => Some(state),
             _ => None,
         }
     }
 
     fn put_state(&self, id: &UploadId, len: u64, hasher: Sha256) {
+        self.put_hash_state(id, len, HashState::Ready(hasher));
+    }
+
+    fn put_hash_state(&self, id: &UploadId, len: u64, state: HashState) {
         let mut map = self
             .store
             .upload_hashes()
             .lock()
             .unwrap_or_else(|e| e.into_inner());
-        map.insert(*id, (len, hasher));
+        map.insert(*id, (len, state));
     }
 
     fn drop_state(&self, id: &UploadId) {
@@ -199,11 +213,17 @@ impl UploadArea {
             ensure_space(this.store.root(), this.store.min_free_bytes(), 0)?;
             file.seek(SeekFrom::Start(actual))
                 .map_err(|e| io_err("seek", &path, e))?;
-            let hasher = this
-                .take_state(&id, actual)
-                .or_else(|| (actual == 0).then(Sha256::new));
-            let start_hasher = hasher.clone();
-            let sink = Sink::new(file, hasher, actual, path, this.store.space_watch());
+            let state = this
+                .take_raw_state(&id, actual)
+                .or_else(|| (actual == 0).then(|| HashState::Ready(Sha256::new())));
+            // Kept for a rollback when it is at hand; a hash still catching up is not waited
+            // for (after a rollback, finalize re-reads the file instead).
+            let start_hasher = match &state {
+                Some(HashState::Ready(h)) => Some(h.clone()),
+                _ => None,
+            };
+            let lane = state.and_then(HashLane::spawn);
+            let sink = Sink::with_lane(file, lane, actual, path, this.store.space_watch());
             Ok(UploadFile {
                 area: this,
                 id,
@@ -364,12 +384,15 @@ impl UploadFile {
 
     async fn keep(self) -> Result<(u64, Option<BlobError>)> {
         let Self { area, id, sink, .. } = self;
-        let (job, write_err) = sink.into_job().await?;
+        let (mut job, write_err) = sink.into_job().await?;
         blocking(move || {
             job.sync()?;
             let len = file_len(&job.file, &job.path)?;
-            match &job.hasher {
-                Some(h) if job.written == len => area.put_state(&id, len, h.clone()),
+            // The hash may still be catching up; the next append or finalize waits for it.
+            match job.lane.take() {
+                Some(lane) if job.written == len => {
+                    area.put_hash_state(&id, len, HashState::Pending(lane.close()))
+                }
                 _ => area.drop_state(&id),
             }
             // The lock is released here, after the state is in place for the next append.
