@@ -3,6 +3,8 @@
 //! Each suite returns [`Record`]s; the CLI prints one JSON object per line. Suites own
 //! their cases; this module owns timing and the output shape only.
 
+mod geometry;
+
 use std::time::Instant;
 
 use serde_json::{Map, Value};
@@ -19,7 +21,12 @@ pub struct Record {
 
 impl Record {
     pub fn new(suite: &'static str, case: impl Into<String>, timing: Timing) -> Self {
-        Self { suite, case: case.into(), timing, extra: Map::new() }
+        Self {
+            suite,
+            case: case.into(),
+            timing,
+            extra: Map::new(),
+        }
     }
 
     /// Adds a case-specific figure.
@@ -57,7 +64,10 @@ impl Timing {
     /// Statistics of a set of per-run durations (milliseconds). Panics on an empty set,
     /// which is a bug in the suite, not an input error.
     pub fn from_samples(mut samples_ms: Vec<f64>) -> Self {
-        assert!(!samples_ms.is_empty(), "a benchmark case needs at least one run");
+        assert!(
+            !samples_ms.is_empty(),
+            "a benchmark case needs at least one run"
+        );
         samples_ms.sort_by(f64::total_cmp);
         let n = samples_ms.len();
         let median_ms = if n % 2 == 1 {
@@ -65,7 +75,12 @@ impl Timing {
         } else {
             0.5 * (samples_ms[n / 2 - 1] + samples_ms[n / 2])
         };
-        Self { median_ms, min_ms: samples_ms[0], max_ms: samples_ms[n - 1], runs: n }
+        Self {
+            median_ms,
+            min_ms: samples_ms[0],
+            max_ms: samples_ms[n - 1],
+            runs: n,
+        }
     }
 }
 
@@ -83,13 +98,15 @@ pub fn time_runs<T>(runs: usize, mut f: impl FnMut() -> T) -> Timing {
 }
 
 /// The suites `orchesis bench` knows. Each suite module adds itself here.
-pub const SUITES: &[&str] = &[];
+pub const SUITES: &[&str] = &["geometry"];
 
 /// Runs one suite by name; `quick` shrinks run counts (for smoke tests in CI).
 pub fn run_suite(name: &str, quick: bool) -> anyhow::Result<Vec<Record>> {
-    let _ = quick;
     match name {
-        // Suites register here, e.g. `"geometry" => Ok(geometry::run(quick))`.
-        other => anyhow::bail!("unknown bench suite `{other}`; known suites: {}", SUITES.join(", ")),
+        "geometry" => Ok(geometry::run(quick)),
+        other => anyhow::bail!(
+            "unknown bench suite `{other}`; known suites: {}",
+            SUITES.join(", ")
+        ),
     }
 }

@@ -1,0 +1,372 @@
+//! Exact Euclidean distance transform of binary images (Felzenszwalb & Huttenlocher 2012, linear time) and
+//! chamfer scoring of projected 2D points against it. Owns images as row-major slices; draws nothing.
+//!
+//! Two separable passes, each parallel over independent lines:
+//! 1. per column, the distance to the nearest feature pixel in that column (a down and an up scan), computed in
+//!    vertical strips so every thread walks rows of contiguous memory;
+//! 2. per row, the lower envelope of the parabolas `(x − x')² + g(x')²` over the column distances `g`, which is
+//!    exactly the squared distance to the nearest feature pixel in the whole image.
+//!
+//! Squared distances are exact integers (`u32`); the distance is their `f32` square root.
+
+use rayon::prelude::*;
+
+use crate::GeometryError;
+
+/// Squared distance recorded for pixels when the image has no feature pixel at all.
+pub const NO_FEATURE: u32 = u32::MAX;
+
+/// Column-distance marker for "no feature in this column".
+const INF: u32 = u32::MAX;
+
+/// Rows handled by one parallel task in the row pass (amortizes scratch allocation).
+const ROW_BAND: usize = 16;
+
+/// The exact Euclidean distance transform of a binary image: for every pixel, the distance to the nearest
+/// feature pixel (feature pixels have distance 0), in pixel units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DistanceField {
+    width: usize,
+    height: usize,
+    dist_sq: Vec<u32>,
+    dist: Vec<f32>,
+}
+
+impl DistanceField {
+    /// The transform of a row-major `width × height` mask whose `true` pixels are the features.
+    pub fn from_features(
+        features: &[bool],
+        width: usize,
+        height: usize,
+    ) -> Result<Self, GeometryError> {
+        Self::build(width, height, features.len(), |i| features[i])
+    }
+
+    /// The transform with OpenCV's `distanceTransform` convention: features are the pixels equal to zero, so each
+    /// non-zero pixel gets its distance to the nearest zero pixel.
+    pub fn from_zero_pixels(
+        image: &[u8],
+        width: usize,
+        height: usize,
+    ) -> Result<Self, GeometryError> {
+        Self::build(width, height, image.len(), |i| image[i] == 0)
+    }
+
+    fn build(
+        width: usize,
+        height: usize,
+        len: usize,
+        is_feature: impl Fn(usize) -> bool + Sync,
+    ) -> Result<Self, GeometryError> {
+        let expected = width
+            .checked_mul(height)
+            .ok_or(GeometryError::InvalidParameter {
+                name: "width, height",
+                reason: "image too large".into(),
+            })?;
+        if len != expected {
+            return Err(GeometryError::SizeMismatch {
+                expected,
+                actual: len,
+            });
+        }
+        if (width as u64).pow(2) + (height as u64).pow(2) >= u64::from(INF) {
+            return Err(GeometryError::InvalidParameter {
+                name: "width, height",
+                reason: "squared diagonal must fit in u32".into(),
+            });
+        }
+        if expected == 0 {
+            return Ok(Self {
+                width,
+                height,
+                dist_sq: Vec::new(),
+                dist: Vec::new(),
+            });
+        }
+        let columns = column_pass(width, height, &is_feature);
+        let mut dist_sq = vec![0u32; expected];
+        let mut dist = vec![0f32; expected];
+        dist_sq
+            .par_chunks_mut(ROW_BAND * width)
+            .zip(dist.par_chunks_mut(ROW_BAND * width))
+            .enumerate()
+            .for_each(|(band, (dsq, d))| {
+                let mut g = vec![INF; width];
+                let mut scratch = Envelope::new(width);
+                for (r, (row_sq, row_d)) in
+                    dsq.chunks_mut(width).zip(d.chunks_mut(width)).enumerate()
+                {
+                    columns.gather_row(band * ROW_BAND + r, &mut g);
+                    scratch.run(&g, row_sq);
+                    for (o, &s) in row_d.iter_mut().zip(row_sq.iter()) {
+                        *o = if s == NO_FEATURE {
+                            f32::INFINITY
+                        } else {
+                            (s as f32).sqrt()
+                        };
+                    }
+                }
+            });
+        Ok(Self {
+            width,
+            height,
+            dist_sq,
+            dist,
+        })
+    }
+
+    /// Image width in pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Image height in pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Row-major squared distances ([`NO_FEATURE`] everywhere if the image has no feature pixel).
+    pub fn squared(&self) -> &[u32] {
+        &self.dist_sq
+    }
+
+    /// Row-major distances (`+∞` everywhere if the image has no feature pixel).
+    pub fn distances(&self) -> &[f32] {
+        &self.dist
+    }
+
+    /// Bilinearly interpolated distance at `(x, y)` in pixel coordinates (pixel centres at integers). Points
+    /// outside the image read the nearest border value plus their Euclidean distance to the image rectangle, so
+    /// the score keeps growing as a projection leaves the frame.
+    pub fn sample(&self, x: f64, y: f64) -> f64 {
+        if self.dist.is_empty() {
+            return f64::INFINITY;
+        }
+        let (wmax, hmax) = ((self.width - 1) as f64, (self.height - 1) as f64);
+        let (cx, cy) = (x.clamp(0.0, wmax), y.clamp(0.0, hmax));
+        let outside = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt();
+        let (x0, y0) = (cx.floor() as usize, cy.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (cx - x0 as f64, cy - y0 as f64);
+        let at = |xx: usize, yy: usize| f64::from(self.dist[yy * self.width + xx]);
+        let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
+        let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
+        top * (1.0 - fy) + bottom * fy + outside
+    }
+
+    /// Chamfer score of projected points: the mean of [`Self::sample`] over `points` (`[x, y]` pixels), each term
+    /// truncated at `truncate` when given (robust to outliers). Non-finite points count as `truncate` (or `+∞`).
+    pub fn chamfer_score(&self, points: &[[f64; 2]], truncate: Option<f64>) -> f64 {
+        if points.is_empty() {
+            return 0.0;
+        }
+        let cap = truncate.unwrap_or(f64::INFINITY);
+        let total: f64 = points
+            .par_iter()
+            .with_min_len(1024)
+            .map(|&[x, y]| {
+                if x.is_finite() && y.is_finite() {
+                    self.sample(x, y).min(cap)
+                } else {
+                    cap
+                }
+            })
+            .sum();
+        total / points.len() as f64
+    }
+}
+
+/// Pass 1 result: per-column feature distances, stored as vertical strips (row-major within a strip).
+struct ColumnDistances {
+    strips: Vec<(usize, usize, Vec<u32>)>,
+}
+
+impl ColumnDistances {
+    /// Copies image row `y` of column distances into `out` (length `width`).
+    fn gather_row(&self, y: usize, out: &mut [u32]) {
+        for (x0, sw, data) in &self.strips {
+            out[*x0..x0 + sw].copy_from_slice(&data[y * sw..(y + 1) * sw]);
+        }
+    }
+}
+
+fn column_pass(
+    width: usize,
+    height: usize,
+    is_feature: &(impl Fn(usize) -> bool + Sync),
+) -> ColumnDistances {
+    // Strips of at least 64 columns: wide enough for vectorized row scans, enough of them to balance threads.
+    let strip = width
+        .div_ceil(4 * rayon::current_num_threads())
+        .max(64)
+        .min(width);
+    let starts: Vec<usize> = (0..width).step_by(strip).collect();
+    let strips = starts
+        .into_par_iter()
+        .map(|x0| {
+            let sw = strip.min(width - x0);
+            let mut g = vec![INF; sw * height];
+            // Down scan: distance to the nearest feature at or above.
+            for y in 0..height {
+                let (above, row) = g.split_at_mut(y * sw);
+                let row = &mut row[..sw];
+                let prev = if y == 0 {
+                    None
+                } else {
+                    Some(&above[(y - 1) * sw..])
+                };
+                for i in 0..sw {
+                    row[i] = if is_feature(y * width + x0 + i) {
+                        0
+                    } else {
+                        prev.map_or(INF, |p| p[i].saturating_add(1))
+                    };
+                }
+            }
+            // Up scan: the nearer of that and the nearest feature below.
+            for y in (0..height.saturating_sub(1)).rev() {
+                let (head, below) = g.split_at_mut((y + 1) * sw);
+                let row = &mut head[y * sw..];
+                for i in 0..sw {
+                    let b = below[i].saturating_add(1);
+                    if b < row[i] {
+                        row[i] = b;
+                    }
+                }
+            }
+            (x0, sw, g)
+        })
+        .collect();
+    ColumnDistances { strips }
+}
+
+/// Scratch for the 1D lower envelope of parabolas.
+struct Envelope {
+    v: Vec<usize>,
+    z: Vec<f64>,
+}
+
+impl Envelope {
+    fn new(n: usize) -> Self {
+        Self {
+            v: vec![0; n],
+            z: vec![0.0; n + 1],
+        }
+    }
+
+    /// `out[q] = min_p (q − p)² + g[p]²` over the `p` with finite `g[p]` ([`NO_FEATURE`] if there are none).
+    fn run(&mut self, g: &[u32], out: &mut [u32]) {
+        let n = g.len();
+        let f = |p: usize| (g[p] as f64) * (g[p] as f64);
+        let mut k = 0usize;
+        for q in 0..n {
+            if g[q] == INF {
+                continue;
+            }
+            let fq = f(q) + (q * q) as f64;
+            while k > 0 {
+                let p = self.v[k - 1];
+                let s = (fq - (f(p) + (p * p) as f64)) / (2 * (q - p)) as f64;
+                if s <= self.z[k - 1] {
+                    k -= 1;
+                } else {
+                    self.v[k] = q;
+                    self.z[k] = s;
+                    k += 1;
+                    break;
+                }
+            }
+            if k == 0 {
+                self.v[0] = q;
+                self.z[0] = f64::NEG_INFINITY;
+                k = 1;
+            }
+        }
+        if k == 0 {
+            out.fill(NO_FEATURE);
+            return;
+        }
+        self.z[k] = f64::INFINITY;
+        let mut j = 0;
+        for (q, o) in out.iter_mut().enumerate() {
+            while self.z[j + 1] < q as f64 {
+                j += 1;
+            }
+            let p = self.v[j];
+            let dx = q.abs_diff(p) as u64;
+            let gp = u64::from(g[p]);
+            // Fits: dx < width and gp < height, and the constructor checked width² + height² < u32::MAX.
+            *o = (dx * dx + gp * gp) as u32;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    fn brute(features: &[bool], w: usize, h: usize) -> Vec<u32> {
+        let pts: Vec<(usize, usize)> = (0..w * h)
+            .filter(|&i| features[i])
+            .map(|i| (i % w, i / w))
+            .collect();
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                pts.iter()
+                    .map(|&(px, py)| (x.abs_diff(px).pow(2) + y.abs_diff(py).pow(2)) as u32)
+                    .min()
+                    .unwrap_or(NO_FEATURE)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn equals_brute_force_on_random_images() {
+        let mut rng = SplitMix64::new(42);
+        for &(w, h) in &[
+            (1, 1),
+            (1, 9),
+            (9, 1),
+            (7, 5),
+            (33, 17),
+            (64, 64),
+            (130, 70),
+            (257, 31),
+        ] {
+            for density in [0.0, 0.002, 0.05, 0.5, 1.0] {
+                let feats: Vec<bool> = (0..w * h).map(|_| rng.next_f64() < density).collect();
+                let field = DistanceField::from_features(&feats, w, h).unwrap();
+                assert_eq!(
+                    field.squared(),
+                    brute(&feats, w, h).as_slice(),
+                    "{w}x{h} density {density}"
+                );
+                for (d, s) in field.distances().iter().zip(field.squared()) {
+                    if *s != NO_FEATURE {
+                        assert!((f64::from(*d) - f64::from(*s).sqrt()).abs() < 1e-4);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn chamfer_score_of_points_on_features_is_zero() {
+        let (w, h) = (20, 10);
+        let feats: Vec<bool> = (0..w * h).map(|i| i % w == 5).collect();
+        let field = DistanceField::from_features(&feats, w, h).unwrap();
+        assert_eq!(field.chamfer_score(&[[5.0, 0.0], [5.0, 9.0]], None), 0.0);
+        assert!((field.chamfer_score(&[[7.5, 3.0]], None) - 2.5).abs() < 1e-6);
+        // Outside the frame: the border value plus the distance outside.
+        assert!((field.sample(-3.0, 4.0) - 8.0).abs() < 1e-6);
+        assert_eq!(field.chamfer_score(&[[100.0, 4.0]], Some(3.0)), 3.0);
+    }
+
+    #[test]
+    fn rejects_size_mismatch() {
+        assert!(DistanceField::from_features(&[true; 5], 2, 3).is_err());
+    }
+}
