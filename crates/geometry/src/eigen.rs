@@ -19,10 +19,14 @@
 //! leading Ritz vectors (which preserves the relation with `H` diagonal), and continues expanding from `Q`.
 //! The Ritz residual of pair `(θ, V s)` is `‖F s‖`, so convergence is checked without touching `n`-vectors.
 
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::linalg::matmul::matmul;
-use faer::linalg::solvers::SolveCore;
 use faer::reborrow::{Reborrow, ReborrowMut};
-use faer::sparse::linalg::solvers::Llt;
+use faer::sparse::SparseColMat;
+use faer::sparse::linalg::cholesky::{
+    LltRef, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+};
 use faer::{Accum, Conj, Mat, MatMut, MatRef, Par, Side};
 use rayon::prelude::*;
 
@@ -42,12 +46,17 @@ pub struct EigenOptions {
     pub tolerance: f64,
     /// Krylov block size (right-hand sides per sparse solve).
     pub block_size: usize,
-    /// Maximum basis size before a restart; default `max(2k, k + 4b)`.
+    /// Maximum basis size before a restart; default `min(3k, k + 200)` but at least `k + 4b`. (On ico6 with
+    /// k = 100, 3k needed one restart and 392 solves; 2k needed five restarts and 440 solves, 1.5× the time.)
     pub max_dim: Option<usize>,
     /// Restarts before giving up with [`GeometryError::NotConverged`].
     pub max_restarts: usize,
     /// Seed for the random start block.
     pub seed: u64,
+    /// Run faer's factorization, solves and GEMMs on the rayon pool. Off by default: faer synchronises its
+    /// workers with spinning barriers, and on the shared 2-core machine we measure on (load ≈ 3 per core) the
+    /// parallel run of `eigs_ico6_k100` was 2.5× slower than the sequential one. Turn on for a dedicated box.
+    pub parallel: bool,
 }
 
 impl Default for EigenOptions {
@@ -55,10 +64,11 @@ impl Default for EigenOptions {
         Self {
             shift: None,
             tolerance: 1e-10,
-            block_size: 16,
+            block_size: 8,
             max_dim: None,
             max_restarts: 200,
             seed: 0x5eed,
+            parallel: false,
         }
     }
 }
@@ -176,18 +186,21 @@ fn krylov_smallest(
     opts: &EigenOptions,
 ) -> Result<KrylovResult, GeometryError> {
     let n = lap.dim();
-    let par = Par::rayon(0);
+    let par = if opts.parallel {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    };
     let trace_l: f64 = (0..n).map(|j| diag_of(lap, j)).sum();
     let trace_m: f64 = lap.mass.iter().sum();
     let sigma = opts.shift.unwrap_or(-1e-6 * trace_l / trace_m);
-    let llt: Llt<usize, f64> = lap
-        .shifted(sigma)
-        .sp_cholesky(Side::Lower)
-        .map_err(|e| GeometryError::Factorization(format!("{e:?} (shift σ = {sigma})")))?;
+    let factor = Factor::new(&lap.shifted(sigma), par)
+        .map_err(|e| GeometryError::Factorization(format!("{e} (shift σ = {sigma})")))?;
+    let mut solve_buf = MemBuffer::new(factor.symbolic.solve_in_place_scratch::<f64>(b, par));
 
     let m_max = opts
         .max_dim
-        .unwrap_or((2 * k).max(k + 4 * b))
+        .unwrap_or((3 * k).min(k + 200).max(k + 4 * b))
         .min(n - b)
         .max(k + b);
     let mut v = Mat::<f64>::zeros(n, m_max + b);
@@ -209,6 +222,7 @@ fn krylov_smallest(
         orthonormalize_block(q, v_empty(n), r.as_mut(), &norms, &mut rng, par);
     }
     let mut m = 0usize;
+    let mut coupled = 0usize;
     let mut w = Mat::<f64>::zeros(n, b);
     let mut c = Mat::<f64>::zeros(m_max + b, b);
     let mut c2 = Mat::<f64>::zeros(m_max + b, b);
@@ -221,7 +235,12 @@ fn krylov_smallest(
                     *wi = qi * s;
                 }
             }
-            llt.solve_in_place_with_conj(Conj::No, w.as_mut());
+            LltRef::new(&factor.symbolic, &factor.values).solve_in_place_with_conj(
+                Conj::No,
+                w.as_mut(),
+                par,
+                MemStack::new(&mut solve_buf),
+            );
             for j in 0..b {
                 for (wi, s) in w.col_mut(j).iter_mut().zip(sqrt_mass) {
                     *wi *= s;
@@ -229,34 +248,52 @@ fn krylov_smallest(
             }
             applications += b;
             let norms: Vec<f64> = (0..b).map(|j| w.col(j).norm_l2()).collect();
-            // Two passes of block classical Gram–Schmidt against [V Q].
+            // Orthogonalization. In exact arithmetic A Q couples only to Q and to the basis columns where F is
+            // non-zero (from `coupled` on: the previous block, or all kept Ritz vectors right after a restart),
+            // so a cheap first pass removes those known components; one full pass of block classical
+            // Gram–Schmidt against [V Q] then reorthogonalizes, repeated (DGKS criterion) only when it removed
+            // a large part of W. This halves the GEMM work against two unconditional full passes.
+            let rows = m + b - coupled;
+            c.fill(0.0);
+            {
+                let local = v.as_ref().subcols(coupled, rows);
+                let mut cl = c.as_mut().subrows_mut(coupled, rows);
+                matmul(
+                    cl.rb_mut(),
+                    Accum::Replace,
+                    local.transpose(),
+                    w.as_ref(),
+                    1.0,
+                    par,
+                );
+                matmul(w.as_mut(), Accum::Add, local, cl.rb(), -1.0, par);
+            }
             let basis = v.as_ref().subcols(0, m + b);
-            let mut cc = c.as_mut().subrows_mut(0, m + b);
-            matmul(
-                cc.rb_mut(),
-                Accum::Replace,
-                basis.transpose(),
-                w.as_ref(),
-                1.0,
-                par,
-            );
-            matmul(w.as_mut(), Accum::Add, basis, cc.rb(), -1.0, par);
-            let mut cc2 = c2.as_mut().subrows_mut(0, m + b);
-            matmul(
-                cc2.rb_mut(),
-                Accum::Replace,
-                basis.transpose(),
-                w.as_ref(),
-                1.0,
-                par,
-            );
-            matmul(w.as_mut(), Accum::Add, basis, cc2.rb(), -1.0, par);
+            for _ in 0..2 {
+                let before = w.norm_l2();
+                let mut cc2 = c2.as_mut().subrows_mut(0, m + b);
+                matmul(
+                    cc2.rb_mut(),
+                    Accum::Replace,
+                    basis.transpose(),
+                    w.as_ref(),
+                    1.0,
+                    par,
+                );
+                matmul(w.as_mut(), Accum::Add, basis, cc2.rb(), -1.0, par);
+                for j in 0..b {
+                    for i in 0..m + b {
+                        c[(i, j)] += c2[(i, j)];
+                    }
+                }
+                if w.norm_l2() > std::f64::consts::FRAC_1_SQRT_2 * before {
+                    break;
+                }
+            }
             // Projection block of Q: symmetrized Q^T A Q. Coupling to the basis is F (exact by symmetry).
             for i in 0..b {
                 for j in 0..b {
-                    let cij = c[(m + i, j)] + c2[(m + i, j)];
-                    let cji = c[(m + j, i)] + c2[(m + j, i)];
-                    h[(m + i, m + j)] = 0.5 * (cij + cji);
+                    h[(m + i, m + j)] = 0.5 * (c[(m + i, j)] + c[(m + j, i)]);
                 }
                 for j in 0..m {
                     h[(m + i, j)] = f[(i, j)];
@@ -275,6 +312,7 @@ fn krylov_smallest(
             v.as_mut().subcols_mut(m + b, b).copy_from(w.as_ref());
             f.fill(0.0);
             f.as_mut().subcols_mut(m, b).copy_from(r.as_ref());
+            coupled = m;
             m += b;
         }
 
@@ -345,12 +383,47 @@ fn krylov_smallest(
             .subcols_mut(0, p)
             .copy_from(fs.as_ref().subcols(0, p));
         m = p;
+        coupled = 0;
     }
     Err(GeometryError::NotConverged {
         converged: 0,
         requested: k,
         restarts: opts.max_restarts,
     })
+}
+
+/// A sparse Cholesky factor `K = P L Lᵀ Pᵀ` (AMD ordering), built through faer's lower-level API so the
+/// parallelism is ours to choose rather than faer's global setting.
+struct Factor {
+    symbolic: SymbolicCholesky<usize>,
+    values: Vec<f64>,
+}
+
+impl Factor {
+    fn new(k: &SparseColMat<usize, f64>, par: Par) -> Result<Self, String> {
+        let symbolic = factorize_symbolic_cholesky(
+            k.symbolic(),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(|e| format!("{e:?}"))?;
+        let mut values = vec![0.0; symbolic.len_val()];
+        let mut buf =
+            MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
+        symbolic
+            .factorize_numeric_llt(
+                &mut values,
+                k.as_ref(),
+                Side::Lower,
+                LltRegularization::default(),
+                par,
+                MemStack::new(&mut buf),
+                Default::default(),
+            )
+            .map_err(|e| format!("{e:?}"))?;
+        Ok(Self { symbolic, values })
+    }
 }
 
 fn diag_of(lap: &CotanLaplacian, j: usize) -> f64 {
