@@ -44,6 +44,41 @@ fn main() -> Result<(), geometry::GeometryError> {
                     .collect();
                 PointIndex::new(&a)?.nearest(&b)?;
             }
+            "kdvariants" => {
+                use kiddo::batch::Executor;
+                use kiddo::{ImmutableKdTree, SquaredEuclidean};
+                let a: Vec<[f64; 3]> = (0..30_000)
+                    .map(|_| [rng.next_f64(), rng.next_f64(), rng.next_f64()])
+                    .collect();
+                let b: Vec<[f64; 3]> = (0..30_000)
+                    .map(|_| [rng.next_f64(), rng.next_f64(), rng.next_f64()])
+                    .collect();
+                for variant in 0..4 {
+                    let t0 = Instant::now();
+                    for _ in 0..10 {
+                        let tree: ImmutableKdTree<f64, 3> = if variant % 2 == 0 {
+                            ImmutableKdTree::new_from_slice(&a).unwrap()
+                        } else {
+                            ImmutableKdTree::new_from_slice_parallel(&a).unwrap()
+                        };
+                        let ex = if variant < 2 {
+                            Executor::serial()
+                        } else {
+                            Executor::parallel().with_default_static_chunking()
+                        };
+                        let r = tree
+                            .query_batch(&b)
+                            .with_executor(&ex)
+                            .nearest_one::<SquaredEuclidean<f64>>()
+                            .execute();
+                        std::hint::black_box(r);
+                    }
+                    println!(
+                        "variant {variant}: {:.2} ms",
+                        t0.elapsed().as_secs_f64() * 1e2
+                    );
+                }
+            }
             "cotan" => {
                 cotan_laplacian(&ico6)?;
             }

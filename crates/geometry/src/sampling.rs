@@ -3,13 +3,8 @@
 
 use faer::MatRef;
 use nalgebra::Point3;
-use rayon::prelude::*;
 
 use crate::GeometryError;
-
-/// Points per parallel chunk: large enough that rayon's per-iteration fork/join cost (a few µs) stays small
-/// against the chunk's work, small enough to split 40k points over the cores.
-const CHUNK: usize = 8192;
 
 fn check(n: usize, m: usize, start: usize) -> Result<(), GeometryError> {
     if start >= n {
@@ -36,39 +31,88 @@ fn better(a: (f64, usize), b: (f64, usize)) -> (f64, usize) {
     }
 }
 
-/// The greedy loop shared by both spaces: `update(last, chunk_start, min_dist_chunk)` lowers each point's
-/// squared distance to the chosen set by its squared distance to `last` and returns the chunk's arg-max.
-fn fps_loop(
+/// The greedy max–min loop over any metric given by squared distances `dist_sq(i, j)`, pruned with the
+/// triangle inequality (exact, not approximate).
+///
+/// Every point belongs to the cell of its nearest chosen centre, and each cell knows its radius (the largest
+/// squared distance of its points). A new centre `c` can only capture points of cell `j` if
+/// `d(centre_j, c) < 2·radius_j`, so each step scans the few cells near `c` instead of all `n` points, and
+/// the next pick is the arg-max over cells. The result equals the plain `O(n·m)` loop's exactly: the same
+/// distances are computed the same way, and ties go to the lowest index (like `numpy.argmax`).
+fn fps_pruned(
     n: usize,
     m: usize,
     start: usize,
-    update: impl Fn(usize, usize, &mut [f64]) -> (f64, usize) + Sync,
+    dist_sq: impl Fn(usize, usize) -> f64,
 ) -> Vec<usize> {
     let mut chosen = Vec::with_capacity(m);
     if m == 0 {
         return chosen;
     }
-    chosen.push(start);
     let mut min_dist = vec![f64::INFINITY; n];
-    let mut last = start;
-    for _ in 1..m {
-        let best = if n <= CHUNK {
-            update(last, 0, &mut min_dist)
-        } else {
-            min_dist
-                .par_chunks_mut(CHUNK)
-                .enumerate()
-                .map(|(c, chunk)| update(last, c * CHUNK, chunk))
-                .reduce(|| (f64::NEG_INFINITY, usize::MAX), better)
-        };
-        last = best.1;
-        chosen.push(last);
+    // Cell 0 (centre `start`) holds every point before the first scan.
+    let mut cells: Vec<Vec<usize>> = vec![(0..n).collect()];
+    let mut radius: Vec<f64> = vec![f64::INFINITY];
+    let mut best: Vec<(f64, usize)> = vec![(f64::INFINITY, 0)];
+    chosen.push(start);
+    let mut captured = Vec::new();
+    loop {
+        let c = chosen.len() - 1;
+        let p = chosen[c];
+        captured.clear();
+        for j in 0..c.max(1) {
+            // Cell `c` itself is new (empty) except on the very first step, when cell 0 is `start`'s.
+            if j == c && c != 0 {
+                continue;
+            }
+            let centre_gap = if c == 0 { 0.0 } else { dist_sq(chosen[j], p) };
+            // d(q, p) ≥ d(centre, p) − d(q, centre) ≥ radius when centre_gap ≥ 4·radius²: nothing to capture.
+            // The 1e-9 margin covers rounding in the computed distances.
+            if c != 0 && centre_gap >= 4.0 * radius[j] * (1.0 + 1e-9) {
+                continue;
+            }
+            let (mut r, mut arg) = (f64::NEG_INFINITY, usize::MAX);
+            cells[j].retain(|&q| {
+                let d = dist_sq(q, p);
+                if d < min_dist[q] {
+                    min_dist[q] = d;
+                    if c != 0 {
+                        captured.push(q);
+                        return false;
+                    }
+                }
+                let mq = min_dist[q];
+                if mq > r || (mq == r && q < arg) {
+                    (r, arg) = (mq, q);
+                }
+                true
+            });
+            radius[j] = r.max(0.0);
+            best[j] = (r, arg);
+        }
+        if c != 0 {
+            let (mut r, mut arg) = (f64::NEG_INFINITY, usize::MAX);
+            for &q in &captured {
+                if min_dist[q] > r || (min_dist[q] == r && q < arg) {
+                    (r, arg) = (min_dist[q], q);
+                }
+            }
+            cells.push(captured.clone());
+            radius.push(r.max(0.0));
+            best.push((r, arg));
+        }
+        if chosen.len() == m {
+            return chosen;
+        }
+        let next = best
+            .iter()
+            .fold((f64::NEG_INFINITY, usize::MAX), |acc, &b| better(acc, b));
+        chosen.push(next.1);
     }
-    chosen
 }
 
 /// Farthest-point sampling of `m` of `points`, starting at index `start`: each step picks the point farthest
-/// (Euclidean) from all chosen so far. `O(n·m)`; returns indices in pick order.
+/// (Euclidean) from all chosen so far; ties go to the lowest index. Returns indices in pick order.
 pub fn farthest_point_sampling(
     points: &[Point3<f64>],
     m: usize,
@@ -76,38 +120,15 @@ pub fn farthest_point_sampling(
 ) -> Result<Vec<usize>, GeometryError> {
     let n = points.len();
     check(n, m, start)?;
-    // Structure-of-arrays so the inner loop vectorizes.
-    let xs: Vec<f64> = points.iter().map(|p| p.x).collect();
-    let ys: Vec<f64> = points.iter().map(|p| p.y).collect();
-    let zs: Vec<f64> = points.iter().map(|p| p.z).collect();
-    Ok(fps_loop(n, m, start, |last, offset, md| {
-        let (lx, ly, lz) = (xs[last], ys[last], zs[last]);
-        let len = md.len();
-        let (x, y, z) = (
-            &xs[offset..offset + len],
-            &ys[offset..offset + len],
-            &zs[offset..offset + len],
-        );
-        for i in 0..len {
-            let (dx, dy, dz) = (x[i] - lx, y[i] - ly, z[i] - lz);
-            let d = dx * dx + dy * dy + dz * dz;
-            if d < md[i] {
-                md[i] = d;
-            }
-        }
-        // Separate arg-max pass: keeps the update loop branch-free for vectorization.
-        let mut best = (f64::NEG_INFINITY, usize::MAX);
-        for (i, &d) in md.iter().enumerate() {
-            if d > best.0 {
-                best = (d, offset + i);
-            }
-        }
-        best
+    Ok(fps_pruned(n, m, start, |i, j| {
+        let (a, b) = (&points[i], &points[j]);
+        let (dx, dy, dz) = (a.x - b.x, a.y - b.y, a.z - b.z);
+        dx * dx + dy * dy + dz * dz
     }))
 }
 
-/// Farthest-point sampling in an embedding: row `p` of `embedding` is point `p` (e.g. [`crate::heat::heat_embedding`],
-/// where Euclidean distance is heat-diffusion distance).
+/// Farthest-point sampling in an embedding: row `p` of `embedding` is point `p` (e.g.
+/// [`crate::heat::heat_embedding`], where Euclidean distance is heat-diffusion distance).
 pub fn farthest_point_sampling_embedding(
     embedding: MatRef<'_, f64>,
     m: usize,
@@ -122,20 +143,9 @@ pub fn farthest_point_sampling_embedding(
             rows[r * dim + c] = v;
         }
     }
-    Ok(fps_loop(n, m, start, |last, offset, md| {
-        let pl = &rows[last * dim..(last + 1) * dim];
-        let mut best = (f64::NEG_INFINITY, usize::MAX);
-        for (i, slot) in md.iter_mut().enumerate() {
-            let p = &rows[(offset + i) * dim..(offset + i + 1) * dim];
-            let d: f64 = p.iter().zip(pl).map(|(a, b)| (a - b) * (a - b)).sum();
-            if d < *slot {
-                *slot = d;
-            }
-            if *slot > best.0 {
-                best = (*slot, offset + i);
-            }
-        }
-        best
+    Ok(fps_pruned(n, m, start, |i, j| {
+        let (a, b) = (&rows[i * dim..(i + 1) * dim], &rows[j * dim..(j + 1) * dim]);
+        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
     }))
 }
 
