@@ -16,20 +16,20 @@ fn main() -> Result<(), geometry::GeometryError> {
     let reps: usize = args.get(2).and_then(|r| r.parse().ok()).unwrap_or(20);
     let ico6 = TriMesh::icosphere(6);
     let mut rng = SplitMix64::new(1);
+    let (w, h) = (1920, 1080);
+    let img: Vec<u8> = (0..w * h)
+        .map(|i| {
+            if ((i % w) as i64 - 960).pow(2) + ((i / w) as i64 - 540).pow(2) < 90_000 {
+                0
+            } else {
+                255
+            }
+        })
+        .collect();
     let start = Instant::now();
     for _ in 0..reps {
         match which {
             "edt" => {
-                let (w, h) = (1920, 1080);
-                let img: Vec<u8> = (0..w * h)
-                    .map(|i| {
-                        if ((i % w) as i64 - 960).pow(2) + ((i / w) as i64 - 540).pow(2) < 90_000 {
-                            0
-                        } else {
-                            255
-                        }
-                    })
-                    .collect();
                 DistanceField::from_zero_pixels(&img, w, h)?;
             }
             "fps" => {

@@ -39,7 +39,8 @@ impl DistanceField {
         width: usize,
         height: usize,
     ) -> Result<Self, GeometryError> {
-        Self::build(width, height, features.len(), |i| features[i])
+        let image: Vec<u8> = features.iter().map(|&f| u8::from(!f)).collect();
+        Self::from_zero_pixels(&image, width, height)
     }
 
     /// The transform with OpenCV's `distanceTransform` convention: features are the pixels equal to zero, so each
@@ -49,25 +50,16 @@ impl DistanceField {
         width: usize,
         height: usize,
     ) -> Result<Self, GeometryError> {
-        Self::build(width, height, image.len(), |i| image[i] == 0)
-    }
-
-    fn build(
-        width: usize,
-        height: usize,
-        len: usize,
-        is_feature: impl Fn(usize) -> bool + Sync,
-    ) -> Result<Self, GeometryError> {
         let expected = width
             .checked_mul(height)
             .ok_or(GeometryError::InvalidParameter {
                 name: "width, height",
                 reason: "image too large".into(),
             })?;
-        if len != expected {
+        if image.len() != expected {
             return Err(GeometryError::SizeMismatch {
                 expected,
-                actual: len,
+                actual: image.len(),
             });
         }
         if (width as u64).pow(2) + (height as u64).pow(2) >= u64::from(INF) {
@@ -84,29 +76,30 @@ impl DistanceField {
                 dist: Vec::new(),
             });
         }
-        let columns = column_pass(width, height, &is_feature);
+        // Pass 1 writes column distances into `dist_sq`; pass 2 replaces each row by its squared distances.
         let mut dist_sq = vec![0u32; expected];
+        column_pass(image, width, &mut dist_sq);
         let mut dist = vec![0f32; expected];
+        let arch = pulp::Arch::new();
         dist_sq
             .par_chunks_mut(ROW_BAND * width)
             .zip(dist.par_chunks_mut(ROW_BAND * width))
-            .enumerate()
-            .for_each(|(band, (dsq, d))| {
-                let mut g = vec![INF; width];
-                let mut scratch = Envelope::new(width);
-                for (r, (row_sq, row_d)) in
-                    dsq.chunks_mut(width).zip(d.chunks_mut(width)).enumerate()
-                {
-                    columns.gather_row(band * ROW_BAND + r, &mut g);
-                    scratch.run(&g, row_sq);
-                    for (o, &s) in row_d.iter_mut().zip(row_sq.iter()) {
-                        *o = if s == NO_FEATURE {
-                            f32::INFINITY
-                        } else {
-                            (s as f32).sqrt()
-                        };
+            .for_each(|(dsq, d)| {
+                arch.dispatch(|| {
+                    let mut g = vec![INF; width];
+                    let mut scratch = Envelope::new(width);
+                    for (row_sq, row_d) in dsq.chunks_mut(width).zip(d.chunks_mut(width)) {
+                        g.copy_from_slice(row_sq);
+                        scratch.run(&g, row_sq);
+                        for (o, &s) in row_d.iter_mut().zip(row_sq.iter()) {
+                            *o = if s == NO_FEATURE {
+                                f32::INFINITY
+                            } else {
+                                (s as f32).sqrt()
+                            };
+                        }
                     }
-                }
+                })
             });
         Ok(Self {
             width,
@@ -177,68 +170,59 @@ impl DistanceField {
     }
 }
 
-/// Pass 1 result: per-column feature distances, stored as vertical strips (row-major within a strip).
-struct ColumnDistances {
-    strips: Vec<(usize, usize, Vec<u32>)>,
-}
-
-impl ColumnDistances {
-    /// Copies image row `y` of column distances into `out` (length `width`).
-    fn gather_row(&self, y: usize, out: &mut [u32]) {
-        for (x0, sw, data) in &self.strips {
-            out[*x0..x0 + sw].copy_from_slice(&data[y * sw..(y + 1) * sw]);
-        }
-    }
-}
-
-fn column_pass(
-    width: usize,
-    height: usize,
-    is_feature: &(impl Fn(usize) -> bool + Sync),
-) -> ColumnDistances {
+/// Pass 1: `out[y·w + x]` = distance from `(x, y)` to the nearest zero pixel of `image` in column `x` (or
+/// [`INF`]). The columns are cut into vertical strips, one parallel task each; a task holds the mutable row
+/// pieces of its strip, so it walks rows of contiguous memory (vectorizable) while its strip stays independent.
+fn column_pass(image: &[u8], width: usize, out: &mut [u32]) {
     // Strips of at least 64 columns: wide enough for vectorized row scans, enough of them to balance threads.
     let strip = width
-        .div_ceil(4 * rayon::current_num_threads())
+        .div_ceil(2 * rayon::current_num_threads())
         .max(64)
         .min(width);
-    let starts: Vec<usize> = (0..width).step_by(strip).collect();
-    let strips = starts
+    let n_strips = width.div_ceil(strip);
+    let mut pieces: Vec<Vec<&mut [u32]>> = (0..n_strips).map(|_| Vec::new()).collect();
+    for row in out.chunks_mut(width) {
+        for (s, piece) in row.chunks_mut(strip).enumerate() {
+            pieces[s].push(piece);
+        }
+    }
+    // Runtime-dispatched AVX2/AVX-512 context: the workspace targets baseline x86-64, which lacks the unsigned
+    // 32-bit min these scans vectorize to. pulp is already in the tree through faer.
+    let arch = pulp::Arch::new();
+    pieces
         .into_par_iter()
-        .map(|x0| {
-            let sw = strip.min(width - x0);
-            let mut g = vec![INF; sw * height];
-            // Down scan: distance to the nearest feature at or above.
-            for y in 0..height {
-                let (above, row) = g.split_at_mut(y * sw);
-                let row = &mut row[..sw];
-                let prev = if y == 0 {
-                    None
-                } else {
-                    Some(&above[(y - 1) * sw..])
-                };
-                for i in 0..sw {
-                    row[i] = if is_feature(y * width + x0 + i) {
-                        0
+        .enumerate()
+        .for_each(|(s, mut rows)| {
+            arch.dispatch(|| {
+                let x0 = s * strip;
+                let height = rows.len();
+                for y in 0..height {
+                    let src = &image[y * width + x0..][..rows[y].len()];
+                    if y == 0 {
+                        for (o, &p) in rows[0].iter_mut().zip(src) {
+                            *o = if p == 0 { 0 } else { INF };
+                        }
                     } else {
-                        prev.map_or(INF, |p| p[i].saturating_add(1))
-                    };
-                }
-            }
-            // Up scan: the nearer of that and the nearest feature below.
-            for y in (0..height.saturating_sub(1)).rev() {
-                let (head, below) = g.split_at_mut((y + 1) * sw);
-                let row = &mut head[y * sw..];
-                for i in 0..sw {
-                    let b = below[i].saturating_add(1);
-                    if b < row[i] {
-                        row[i] = b;
+                        // Down scan: distance to the nearest feature at or above (INF stays INF via saturation).
+                        let (above, below) = rows.split_at_mut(y);
+                        let prev = &above[y - 1];
+                        for ((o, &p), &u) in below[0].iter_mut().zip(src).zip(prev.iter()) {
+                            *o = if p == 0 { 0 } else { u.saturating_add(1) };
+                        }
                     }
                 }
-            }
-            (x0, sw, g)
-        })
-        .collect();
-    ColumnDistances { strips }
+                // Up scan: the nearer of that and the nearest feature below.
+                for y in (0..height.saturating_sub(1)).rev() {
+                    let (above, below) = rows.split_at_mut(y + 1);
+                    for (o, &b) in above[y].iter_mut().zip(below[0].iter()) {
+                        let b = b.saturating_add(1);
+                        if b < *o {
+                            *o = b;
+                        }
+                    }
+                }
+            })
+        });
 }
 
 /// Scratch for the 1D lower envelope of parabolas.

@@ -3,6 +3,7 @@
 
 use std::num::NonZeroUsize;
 
+use kiddo::batch::Executor;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Point3;
 
@@ -22,6 +23,14 @@ pub struct Neighbour {
     pub index: usize,
     /// Squared Euclidean distance from the query.
     pub distance_sq: f64,
+}
+
+/// Batch queries split statically into a few chunks per thread with a serial fallback for small batches:
+/// fewer hand-offs than kiddo's default dynamic scheduling, which matters on a shared, oversubscribed machine.
+fn executor() -> Executor {
+    Executor::parallel()
+        .with_default_static_chunking()
+        .with_serial_fallback()
 }
 
 fn to_arrays(points: &[Point3<f64>]) -> Result<Vec<[f64; 3]>, GeometryError> {
