@@ -36,6 +36,18 @@ use crate::{CotanLaplacian, GeometryError};
 /// Below this many vertices the problem is solved densely (faster and exact for small meshes).
 const DENSE_LIMIT: usize = 800;
 
+/// Which algorithm [`smallest_eigenpairs`] uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum EigenMethod {
+    /// Dense for small problems (`n ≤ 800`, or `k` close to `n`), shift-invert block Krylov–Schur otherwise.
+    #[default]
+    Auto,
+    /// Dense symmetric eigendecomposition of the whole `n × n` problem.
+    Dense,
+    /// Shift-invert block Krylov–Schur (needs `k + 4·block_size < n`).
+    Krylov,
+}
+
 /// Tuning parameters for [`smallest_eigenpairs`]. `Default` suits meshes of 10³–10⁵ vertices.
 #[derive(Debug, Clone)]
 pub struct EigenOptions {
@@ -57,6 +69,8 @@ pub struct EigenOptions {
     /// workers with spinning barriers, and on the shared 2-core machine we measure on (load ≈ 3 per core) the
     /// parallel run of `eigs_ico6_k100` was 2.5× slower than the sequential one. Turn on for a dedicated box.
     pub parallel: bool,
+    /// Algorithm choice; `Auto` unless testing one path against the other.
+    pub method: EigenMethod,
 }
 
 impl Default for EigenOptions {
@@ -69,6 +83,7 @@ impl Default for EigenOptions {
             max_restarts: 200,
             seed: 0x5eed,
             parallel: false,
+            method: EigenMethod::Auto,
         }
     }
 }
@@ -118,7 +133,20 @@ pub fn smallest_eigenpairs(
     }
     let sqrt_mass: Vec<f64> = lap.mass.iter().map(|m| m.sqrt()).collect();
     let b = opts.block_size.clamp(1, n);
-    let (values, psi, restarts, applications) = if n <= DENSE_LIMIT || k + 2 * b >= n / 2 {
+    let dense = match opts.method {
+        EigenMethod::Auto => n <= DENSE_LIMIT || k + 2 * b >= n / 2,
+        EigenMethod::Dense => true,
+        EigenMethod::Krylov => {
+            if k + 4 * b >= n {
+                return Err(GeometryError::InvalidParameter {
+                    name: "method",
+                    reason: format!("Krylov needs k + 4·block < n (k = {k}, block = {b}, n = {n})"),
+                });
+            }
+            false
+        }
+    };
+    let (values, psi, restarts, applications) = if dense {
         let (v, p) = dense_smallest(lap, &sqrt_mass, k)?;
         (v, p, 0, 0)
     } else {

@@ -16,7 +16,7 @@ pub mod sampling;
 pub mod spatial;
 
 pub use edt::DistanceField;
-pub use eigen::{EigenOptions, Eigenpairs, smallest_eigenpairs};
+pub use eigen::{EigenMethod, EigenOptions, Eigenpairs, smallest_eigenpairs};
 pub use error::GeometryError;
 pub use laplacian::{CotanLaplacian, cotan_laplacian};
 pub use mesh::{MeshReport, TriMesh};

@@ -82,6 +82,7 @@ impl PointIndex {
         let found = self
             .tree
             .query_batch(&q)
+            .with_executor(&executor())
             .nearest_one::<SquaredEuclidean<f64>>()
             .execute();
         Ok(found
@@ -112,6 +113,7 @@ impl PointIndex {
         let found = self
             .tree
             .query_batch(&q)
+            .with_executor(&executor())
             .nearest_n::<SquaredEuclidean<f64>>(k)
             .execute();
         Ok(found
