@@ -241,11 +241,10 @@ impl Envelope {
 
     /// `out[q] = min_p (q − p)² + g[p]²` over the `p` with finite `g[p]` ([`NO_FEATURE`] if there are none).
     fn run(&mut self, g: &[u32], out: &mut [u32]) {
-        let n = g.len();
         let f = |p: usize| (g[p] as f64) * (g[p] as f64);
         let mut k = 0usize;
-        for q in 0..n {
-            if g[q] == INF {
+        for (q, &gq) in g.iter().enumerate() {
+            if gq == INF {
                 continue;
             }
             let fq = f(q) + (q * q) as f64;

@@ -58,18 +58,15 @@ fn face_terms(mesh: &TriMesh, f: &[usize; 3]) -> FaceTerms {
     ];
     let double_area = e[1].cross(&e[2]).norm();
     let scale = len2[0] + len2[1] + len2[2];
-    if !(double_area > DEGENERATE_REL * scale) || !double_area.is_finite() {
+    let proper = double_area.is_finite() && double_area > DEGENERATE_REL * scale;
+    if !proper {
         return FaceTerms {
             degenerate: true,
             ..FaceTerms::default()
         };
     }
     // cot at corner i = (u·w)/|u×w| with u, w the edges leaving corner i; u·w = -(e_j·e_k).
-    let mut cot = [0.0; 3];
-    for i in 0..3 {
-        let (j, k) = ((i + 1) % 3, (i + 2) % 3);
-        cot[i] = -e[j].dot(&e[k]) / double_area;
-    }
+    let cot: [f64; 3] = std::array::from_fn(|i| -e[(i + 1) % 3].dot(&e[(i + 2) % 3]) / double_area);
     let area = 0.5 * double_area;
     let mass = if let Some(obtuse) = (0..3).find(|&i| cot[i] < 0.0) {
         let mut m = [0.25 * area; 3];
@@ -77,12 +74,10 @@ fn face_terms(mesh: &TriMesh, f: &[usize; 3]) -> FaceTerms {
         m
     } else {
         // Circumcentric Voronoi area: corner i gets (|e_k|² cot_k + |e_j|² cot_j) / 8 over its two edges.
-        let mut m = [0.0; 3];
-        for i in 0..3 {
+        std::array::from_fn(|i| {
             let (j, k) = ((i + 1) % 3, (i + 2) % 3);
-            m[i] = (len2[k] * cot[k] + len2[j] * cot[j]) / 8.0;
-        }
-        m
+            (len2[k] * cot[k] + len2[j] * cot[j]) / 8.0
+        })
     };
     let biggest = cot.iter().fold(0.0f64, |a, c| a.max(c.abs()));
     let (s, clamped) = if biggest > COT_MAX {

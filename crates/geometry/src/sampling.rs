@@ -199,6 +199,14 @@ mod tests {
     }
 
     #[test]
+    fn matches_reference_on_symmetric_icosphere_with_ties() {
+        // The icosphere is highly symmetric, so many candidates tie; the lowest index must win every time.
+        let mesh = crate::TriMesh::icosphere(3);
+        let got = farthest_point_sampling(mesh.vertices(), 60, 0).unwrap();
+        assert_eq!(got, reference(mesh.vertices(), 60, 0));
+    }
+
+    #[test]
     fn rejects_bad_arguments() {
         let pts = vec![Point3::origin(); 3];
         assert!(farthest_point_sampling(&pts, 2, 3).is_err());

@@ -119,7 +119,7 @@ impl PointIndex {
         Ok(found
             .into_iter()
             .map(|list| {
-                list.into_iter()
+                list.iter()
                     .map(|r| Neighbour {
                         index: r.item as usize,
                         distance_sq: r.distance,

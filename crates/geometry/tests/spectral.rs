@@ -114,14 +114,12 @@ fn sphere_spectrum_converges_to_l_l_plus_1() {
         errors.push(row);
     }
     for w in errors.windows(2) {
-        for l in 0..lmax {
+        for (l, (coarse, fine)) in w[0].iter().zip(&w[1]).enumerate() {
             // Below 1e-7 the error is at the solver's tolerance and need not shrink further.
             assert!(
-                w[1][l] < 0.5 * w[0][l] || w[1][l] < 1e-7,
-                "error for l = {} did not shrink enough: {} → {}",
+                *fine < 0.5 * coarse || *fine < 1e-7,
+                "error for l = {} did not shrink enough: {coarse} → {fine}",
                 l + 1,
-                w[0][l],
-                w[1][l]
             );
         }
     }
