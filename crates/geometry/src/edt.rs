@@ -225,55 +225,63 @@ fn column_pass(image: &[u8], width: usize, out: &mut [u32]) {
         });
 }
 
-/// Scratch for the 1D lower envelope of parabolas.
+/// Scratch for the 1D lower envelope of parabolas. Intersections are kept as exact fractions `zn / zd`
+/// (`zd > 0`) and compared by cross-multiplication in `i64`: no division in the loop, and no rounding, so the
+/// envelope is exact. Magnitudes stay below `(w² + h²) · 2w < 2⁶³` for any image the constructor accepts.
 struct Envelope {
     v: Vec<usize>,
-    z: Vec<f64>,
+    zn: Vec<i64>,
+    zd: Vec<i64>,
 }
 
 impl Envelope {
     fn new(n: usize) -> Self {
         Self {
             v: vec![0; n],
-            z: vec![0.0; n + 1],
+            zn: vec![0; n],
+            zd: vec![1; n],
         }
     }
 
     /// `out[q] = min_p (q − p)² + g[p]²` over the `p` with finite `g[p]` ([`NO_FEATURE`] if there are none).
     fn run(&mut self, g: &[u32], out: &mut [u32]) {
-        let f = |p: usize| (g[p] as f64) * (g[p] as f64);
+        // f(p) + p², the parabola's value at the origin shifted: intersections of p < q lie at
+        // ((f(q) + q²) − (f(p) + p²)) / (2(q − p)).
+        let key = |p: usize| i64::from(g[p]) * i64::from(g[p]) + (p * p) as i64;
+        // k parabolas on the envelope; boundary i (1 ≤ i < k) separates v[i−1] and v[i]; boundary 0 is −∞.
         let mut k = 0usize;
         for (q, &gq) in g.iter().enumerate() {
             if gq == INF {
                 continue;
             }
-            let fq = f(q) + (q * q) as f64;
-            while k > 0 {
+            let kq = key(q);
+            loop {
+                if k == 0 {
+                    self.v[0] = q;
+                    k = 1;
+                    break;
+                }
                 let p = self.v[k - 1];
-                let s = (fq - (f(p) + (p * p) as f64)) / (2 * (q - p)) as f64;
-                if s <= self.z[k - 1] {
+                let (num, den) = (kq - key(p), 2 * (q - p) as i64);
+                // Pop v[k−1] while the new intersection lies at or left of its left boundary (never boundary 0).
+                if k > 1 && num * self.zd[k - 1] <= self.zn[k - 1] * den {
                     k -= 1;
                 } else {
                     self.v[k] = q;
-                    self.z[k] = s;
+                    self.zn[k] = num;
+                    self.zd[k] = den;
                     k += 1;
                     break;
                 }
-            }
-            if k == 0 {
-                self.v[0] = q;
-                self.z[0] = f64::NEG_INFINITY;
-                k = 1;
             }
         }
         if k == 0 {
             out.fill(NO_FEATURE);
             return;
         }
-        self.z[k] = f64::INFINITY;
         let mut j = 0;
         for (q, o) in out.iter_mut().enumerate() {
-            while self.z[j + 1] < q as f64 {
+            while j + 1 < k && self.zn[j + 1] < q as i64 * self.zd[j + 1] {
                 j += 1;
             }
             let p = self.v[j];

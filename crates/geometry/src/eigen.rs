@@ -8,11 +8,14 @@
 //! supernodal Cholesky, the operator `A = (Ã − σ)^{-1} = M^{1/2} K^{-1} M^{1/2}` has eigenvalues
 //! `θ = 1/(λ − σ)` whose largest are the wanted smallest `λ`.
 //!
-//! Why not faer's `partial_self_adjoint_eigen`: it expands the Krylov space one vector at a time and
-//! reorthogonalizes column by column, so for `n = 40 962`, `k = 100` it spends its time in memory-bound
-//! level-1 loops and single-right-hand-side triangular solves. The block variant here applies the
-//! factorization to `b` vectors at once (supernodal solves become dense level-3 kernels) and orthogonalizes
-//! with two passes of block classical Gram–Schmidt as GEMMs; measured several times faster on this mesh.
+//! Why not faer's `partial_self_adjoint_eigen`: reading its source (faer 0.24), it expands the Krylov space
+//! one vector at a time and reorthogonalizes column by column with level-1 loops, so for `n = 40 962`,
+//! `k = 100` its ~200-vector basis would be streamed from memory once per column per step, and every solve has
+//! a single right-hand side. (We did not benchmark it.) The block variant here applies the factorization to
+//! `b` vectors at once (supernodal solves become dense level-3 kernels) and orthogonalizes with GEMMs: one
+//! cheap pass against the blocks the Krylov relation says are coupled, then full block classical
+//! Gram–Schmidt, repeated only under the DGKS criterion. On ico6 the GEMMs dominate the profile (~50 %),
+//! the sparse solves take ~10 %.
 //!
 //! The iteration keeps the block Krylov–Schur relation `A V = V H + Q F` (`V` orthonormal basis, `H` symmetric
 //! projection, `Q` the pending orthonormal block, `F` its coupling). A restart diagonalizes `H`, keeps the

@@ -11,6 +11,9 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
 
+// The GEMMs here are small (m × k by k × m with m ≈ 500, k ≈ 100); faer's parallel kernels synchronise with
+// spinning barriers that cost more than they save at this size on a shared machine, so they run sequentially.
+
 use crate::{Eigenpairs, GeometryError};
 
 /// The default diffusion time `t = 4 ln 10 / λ_max`, where `λ_max` is the largest eigenvalue in the truncated
@@ -84,7 +87,7 @@ pub fn heat_kernel(
                 x.as_ref(),
                 y.transpose(),
                 1.0,
-                Par::rayon(0),
+                Par::Seq,
             );
             g
         })
@@ -128,7 +131,7 @@ fn distance_sq_from_embeddings(
         x.as_ref(),
         y.transpose(),
         -2.0,
-        Par::rayon(0),
+        Par::Seq,
     );
     for j in 0..y.nrows() {
         for i in 0..x.nrows() {

@@ -120,6 +120,12 @@ pub fn farthest_point_sampling(
 ) -> Result<Vec<usize>, GeometryError> {
     let n = points.len();
     check(n, m, start)?;
+    if let Some(vertex) = points
+        .iter()
+        .position(|p| !p.coords.iter().all(|c| c.is_finite()))
+    {
+        return Err(GeometryError::NonFiniteVertex { vertex });
+    }
     Ok(fps_pruned(n, m, start, |i, j| {
         let (a, b) = (&points[i], &points[j]);
         let (dx, dy, dz) = (a.x - b.x, a.y - b.y, a.z - b.z);
@@ -136,6 +142,12 @@ pub fn farthest_point_sampling_embedding(
 ) -> Result<Vec<usize>, GeometryError> {
     let (n, dim) = (embedding.nrows(), embedding.ncols());
     check(n, m, start)?;
+    if (0..dim).any(|c| embedding.col(c).iter().any(|v| !v.is_finite())) {
+        return Err(GeometryError::InvalidParameter {
+            name: "embedding",
+            reason: "non-finite coordinate".into(),
+        });
+    }
     // Row-major copy so each point's coordinates are contiguous.
     let mut rows = vec![0.0; n * dim];
     for c in 0..dim {
