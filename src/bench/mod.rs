@@ -4,6 +4,7 @@
 //! their cases; this module owns timing and the output shape only.
 
 mod formats;
+mod geometry;
 pub mod ingest;
 
 use std::time::Instant;
@@ -99,13 +100,13 @@ pub fn time_runs<T>(runs: usize, mut f: impl FnMut() -> T) -> Timing {
 }
 
 /// The suites `orchesis bench` knows. Each suite module adds itself here.
-pub const SUITES: &[&str] = &["formats", "ingest"];
+pub const SUITES: &[&str] = &["formats", "geometry", "ingest"];
 
 /// Runs one suite by name; `quick` shrinks run counts (for smoke tests in CI).
 pub fn run_suite(name: &str, quick: bool) -> anyhow::Result<Vec<Record>> {
     match name {
-        // Suites register here, e.g. `"geometry" => Ok(geometry::run(quick))`.
         "formats" => Ok(formats::run(quick)),
+        "geometry" => Ok(geometry::run(quick)),
         "ingest" => ingest::run(quick),
         other => anyhow::bail!(
             "unknown bench suite `{other}`; known suites: {}",
