@@ -440,11 +440,18 @@ async fn durable_offset(state: &AppState, upload: &store::Upload) -> ApiResult<u
 /// `HEAD /api/v1/uploads/{id}`: the durable offset.
 async fn head(
     State(state): State<AppState>,
-    _: Upload,
+    Upload(actor): Upload,
     ApiPath(id): ApiPath<Uuid>,
 ) -> ApiResult<Response> {
-    let upload = load_live(&state, id).await.map_err(tus_error)?;
+    let mut upload = load_live(&state, id).await.map_err(tus_error)?;
     let offset = durable_offset(&state, &upload).await.map_err(tus_error)?;
+    // Every byte is stored but no asset was made: the server died between the last chunk's
+    // fsync and finishing the upload. A client seeing offset == length would stop here, so
+    // finish it now.
+    if upload.asset_id.is_none() && offset == upload.length as u64 {
+        let done = finish_upload(&state, &actor.id, id, offset).await?;
+        upload.asset_id = done.asset;
+    }
     let mut response = StatusCode::OK.into_response();
     let h = response.headers_mut();
     h.insert(UPLOAD_OFFSET.clone(), HeaderValue::from(offset));

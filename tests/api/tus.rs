@@ -578,3 +578,25 @@ async fn limits_concurrency_and_disk_headroom() {
     assert_eq!(blobs, 0, "no blob became visible");
     server.stop().await;
 }
+
+/// A server that died after fsyncing the last chunk but before finishing the upload left
+/// every byte and no asset; the next HEAD finishes it rather than leaving the client, which
+/// sees offset == length, with nothing.
+#[tokio::test]
+async fn complete_upload_without_asset_is_finished_on_head() {
+    let server = TestServer::start().await;
+    let tus = Tus {
+        token: server.admin.clone(),
+        server: &server,
+    };
+    let take = server.take().await;
+    let data = random_bytes(300_000, 6);
+    let path = tus.create(&take, data.len(), None).await;
+    let id = path.rsplit('/').next().unwrap();
+    std::fs::write(server.data_path().join("blobs/uploads").join(id), &data).unwrap();
+    let r = tus.req(Method::HEAD, &path).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(offset_of(&r), data.len() as u64);
+    assert_eq!(asset_sha(&server, &r).await, sha256_hex(&data));
+    server.stop().await;
+}
