@@ -409,7 +409,20 @@ async fn recover_published(state: &AppState, upload: store::Upload) -> ApiResult
         Err(BlobError::UploadNotFound(_)) => {}
         _ => return Ok(upload),
     }
-    let Some(Ok(digest)) = upload.sha256.as_deref().map(Sha256Digest::from_hex) else {
+    let blob_id = UploadId::from_uuid(upload.id);
+    // The note `finalize` leaves names the blob; an upload that declared its digest can also
+    // be matched by that.
+    let noted = state
+        .blobs
+        .uploads()
+        .published(&blob_id)
+        .await
+        .map_err(blob_error)?;
+    let declared = upload
+        .sha256
+        .as_deref()
+        .and_then(|d| Sha256Digest::from_hex(d).ok());
+    let Some(digest) = noted.map(|(d, _)| d).or(declared) else {
         return Ok(upload);
     };
     match state.blobs.len(&digest).await {
@@ -421,6 +434,12 @@ async fn recover_published(state: &AppState, upload: store::Upload) -> ApiResult
         .store
         .complete_upload("recovery", upload.id, &digest.to_hex(), upload.length)
         .await?;
+    state
+        .blobs
+        .uploads()
+        .forget(&blob_id)
+        .await
+        .map_err(blob_error)?;
     Ok(state.store.get_upload(upload.id).await?)
 }
 
@@ -727,6 +746,12 @@ async fn finish_upload(
         .complete_upload(actor, id, &info.digest.to_hex(), info.len as i64)
         .await
         .map_err(|e| tus_error(e.into()))?;
+    state
+        .blobs
+        .uploads()
+        .forget(&blob_id)
+        .await
+        .map_err(|e| tus_error(blob_error(e)))?;
     Ok(Received {
         offset: length,
         asset: Some(asset.id),

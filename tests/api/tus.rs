@@ -600,3 +600,50 @@ async fn complete_upload_without_asset_is_finished_on_head() {
     assert_eq!(asset_sha(&server, &r).await, sha256_hex(&data));
     server.stop().await;
 }
+
+/// A server that died after publishing an upload's blob but before recording its asset:
+/// the note `finalize` leaves names the blob even when the upload declared no digest.
+#[tokio::test]
+async fn published_but_unrecorded_upload_without_digest_is_recovered() {
+    let server = TestServer::start().await;
+    let tus = Tus {
+        token: server.admin.clone(),
+        server: &server,
+    };
+    let take = server.take().await;
+    let data = random_bytes(200_000, 7);
+    let path = tus.create(&take, data.len(), None).await;
+    let id: uuid::Uuid = path.rsplit('/').next().unwrap().parse().unwrap();
+    std::fs::write(
+        server
+            .data_path()
+            .join("blobs/uploads")
+            .join(id.to_string()),
+        &data,
+    )
+    .unwrap();
+    // What the dead server did: finalize (publish, note, remove the file), then nothing.
+    let other = blob::BlobStore::open_local(blob::StoreConfig {
+        root: server.data_path().join("blobs"),
+        min_free_bytes: 0,
+    })
+    .await
+    .unwrap();
+    other
+        .uploads()
+        .finalize(&blob::UploadId::from_uuid(id), None, None)
+        .await
+        .unwrap();
+    let r = tus.req(Method::HEAD, &path).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(offset_of(&r), data.len() as u64);
+    assert_eq!(asset_sha(&server, &r).await, sha256_hex(&data));
+    assert!(
+        !server
+            .data_path()
+            .join(format!("blobs/uploads/{id}.published"))
+            .exists(),
+        "the note is removed"
+    );
+    server.stop().await;
+}

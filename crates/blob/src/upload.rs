@@ -98,6 +98,42 @@ impl UploadArea {
         self.store.uploads_dir().join(id.to_string())
     }
 
+    /// Where `finalize` notes which blob an upload became, before it removes the upload's
+    /// file: if the process dies before the caller records that, the note tells a later
+    /// process (see [`UploadArea::published`]).
+    fn marker_path(&self, id: &UploadId) -> PathBuf {
+        self.store.uploads_dir().join(format!("{id}.published"))
+    }
+
+    /// The blob (digest and length) a finalized upload became, if `finalize` got as far as
+    /// publishing it and the note was not yet removed with [`UploadArea::forget`].
+    pub async fn published(&self, id: &UploadId) -> Result<Option<(Sha256Digest, u64)>> {
+        let path = self.marker_path(id);
+        blocking(move || {
+            let text = match fs::read_to_string(&path) {
+                Ok(t) => t,
+                Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
+                Err(e) => return Err(io_err("read", &path, e)),
+            };
+            let mut parts = text.split_whitespace();
+            let digest = parts.next().and_then(|d| Sha256Digest::from_hex(d).ok());
+            let len = parts.next().and_then(|l| l.parse::<u64>().ok());
+            Ok(digest.zip(len))
+        })
+        .await
+    }
+
+    /// Removes the note left by `finalize`, once the caller has recorded the blob.
+    pub async fn forget(&self, id: &UploadId) -> Result<()> {
+        let path = self.marker_path(id);
+        blocking(move || match fs::remove_file(&path) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+            Err(e) => Err(io_err("remove", &path, e)),
+        })
+        .await
+    }
+
     /// Takes the kept hash state if it describes exactly `len` bytes.
     /// The running hash of an upload whose file is `len` bytes long, if this process has it
     /// (waiting for it if it is still catching up). Call on a blocking thread.
@@ -238,7 +274,9 @@ impl UploadArea {
     /// Turns the complete upload into a blob: takes the lock (`Busy`), checks `expected_len`
     /// and `expected`, links the file into the blob store (dedup: `created: false` if the blob
     /// was there), removes the upload and syncs both directories. On a mismatch the upload is
-    /// left as it is, for the caller to remove or keep.
+    /// left as it is, for the caller to remove or keep. Before the upload file is removed, a note
+    /// names the blob it became ([`UploadArea::published`]); remove it with [`UploadArea::forget`]
+    /// once that is recorded.
     pub async fn finalize(
         &self,
         id: &UploadId,
@@ -274,6 +312,12 @@ impl UploadArea {
             }
             file.sync_all().map_err(|e| io_err("fsync", &path, e))?;
             let created = this.store.publish_blocking(&path, &digest, len)?;
+            // Note what the upload became before its file goes, so that a crash before the
+            // caller records it loses nothing (the upload may not have declared a digest).
+            let marker = this.marker_path(&id);
+            fs::write(&marker, format!("{} {len}\n", digest.to_hex()))
+                .and_then(|()| File::open(&marker)?.sync_all())
+                .map_err(|e| io_err("write", &marker, e))?;
             fs::remove_file(&path).map_err(|e| io_err("remove", &path, e))?;
             sync_dir(this.store.uploads_dir())?;
             this.drop_state(&id);

@@ -56,6 +56,13 @@ async fn append_in_parts_then_finalize() {
     );
     assert!(read_blob(&store, &info.digest).await == bytes);
     assert!(matches!(area.offset(&id).await, Err(BlobError::UploadNotFound(i)) if i == id));
+    // Until the caller records it, a note says which blob the upload became.
+    assert_eq!(
+        area.published(&id).await.unwrap(),
+        Some((sha(&bytes), bytes.len() as u64))
+    );
+    area.forget(&id).await.unwrap();
+    assert_eq!(area.published(&id).await.unwrap(), None);
     assert_eq!(
         files_under(&dir.path().join("uploads")),
         Vec::<String>::new()
@@ -292,6 +299,7 @@ async fn finalize_deduplicates_against_an_existing_blob() {
         .await
         .unwrap();
     assert!(!info.created);
+    area.forget(&id).await.unwrap();
     assert_eq!(files_under(dir.path()).len(), 1, "one blob, no upload left");
 }
 
