@@ -1,7 +1,8 @@
-//! Camera calibration files: Pose2Sim TOML (`[cam_NN]` sections) and OpenCV FileStorage JSON or
-//! YAML (`camera_matrix`, `dist_coeffs`, `R` or `rvec`, `T` or `tvec`).
+//! Camera calibration files: Pose2Sim TOML (`[cam_NN]` sections), OpenCV FileStorage JSON or
+//! YAML (`camera_matrix`, `dist_coeffs`, `R` or `rvec`, `T` or `tvec`) and Qualisys QTM `.qca`
+//! XML (see [`read_qualisys_qca`] for how its conventions are mapped).
 //!
-//! Conventions (both formats, stated once): extrinsics map world to camera, `p_camera = R · p_world + t`
+//! Conventions (all formats, stated once): extrinsics map world to camera, `p_camera = R · p_world + t`
 //! (OpenCV's `rvec`/`tvec`), with `rotation` a Rodrigues vector in radians and `translation` in metres.
 //! The camera frame is OpenCV's: +x right, +y down, +z forward (the Foxglove camera frame too). Pixel
 //! coordinates have their origin at the top-left corner, with integer coordinates at pixel centres.
@@ -329,6 +330,145 @@ fn camera_from_opencv(v: &serde_json::Value, name: &str, f: &'static str) -> Res
     })
 }
 
+/// Reads a Qualisys QTM calibration (`.qca`, `.qca.txt`): XML with `calibration/cameras/camera`
+/// elements, each holding `fov_video`, `intrinsic` and `transform`. Only cameras with a `transform`
+/// and an `intrinsic` element are returned, in file order, named by their `serial`.
+///
+/// QTM's conventions and how they are mapped (the same mapping as Pose2Sim's `calib_qca_to_toml`):
+/// - `transform` gives the camera *position* `x, y, z` in millimetres in the QTM world (Z up, which is
+///   also the Orchesis world), and a rotation `r11 … r33` whose row-major matrix `M` takes world
+///   vectors into QTM's camera frame.
+/// - QTM's camera frame looks along −z with +y up; OpenCV's looks along +z with +y down, a half
+///   turn about x: `camera_from_world = Rx(π) · M`, `t = −camera_from_world · position`.
+/// - `intrinsic` values are in sub-pixel units of 1/64 pixel of the full sensor: `fx =
+///   focalLengthU / 64`, `cx = centerPointU / 64 − fov_video.left` (likewise v/top), and the
+///   radial/tangential coefficients are scaled the same way as Pose2Sim does.
+/// - Image size is `right − left + 1` by `bottom − top + 1` of `fov_video`.
+pub fn read_qualisys_qca<R: Read>(mut r: R) -> Result<Vec<Camera>> {
+    fn child<'a, 'i>(n: roxmltree::Node<'a, 'i>, tag: &str) -> Option<roxmltree::Node<'a, 'i>> {
+        n.children().find(|c| c.has_tag_name(tag))
+    }
+    const F: &str = "Qualisys QCA";
+    let mut text = String::new();
+    (&mut r).take(16 << 20).read_to_string(&mut text)?;
+    let doc = roxmltree::Document::parse(&text).map_err(|e| {
+        let pos = e.pos();
+        Error::syntax(F, pos.row as usize, "well-formed XML", e.to_string())
+    })?;
+    let line_of = |n: roxmltree::Node<'_, '_>| doc.text_pos_at(n.range().start).row as usize;
+    let num = |n: roxmltree::Node<'_, '_>, attr: &str| -> Result<f64> {
+        let raw = n.attribute(attr).ok_or_else(|| {
+            Error::syntax(
+                F,
+                line_of(n),
+                format!("attribute `{attr}` on <{}>", n.tag_name().name()),
+                "no such attribute",
+            )
+        })?;
+        crate::num::parse_f64(raw.trim().as_bytes()).ok_or_else(|| {
+            Error::syntax(F, line_of(n), format!("a finite number in `{attr}`"), raw)
+        })
+    };
+    let mut cams = Vec::new();
+    let cameras = doc.descendants().filter(|n| {
+        n.has_tag_name("camera") && n.parent().is_some_and(|p| p.has_tag_name("cameras"))
+    });
+    for cam in cameras {
+        let (Some(intr), Some(tf)) = (child(cam, "intrinsic"), child(cam, "transform")) else {
+            continue;
+        };
+        let name = cam.attribute("serial").unwrap_or("").trim().to_owned();
+        let name = if name.is_empty() {
+            format!("cam_{:02}", cams.len() + 1)
+        } else {
+            name
+        };
+        let (left, top, size) = match child(cam, "fov_video") {
+            Some(fov) => {
+                let (l, r, t, b) = (
+                    num(fov, "left")?,
+                    num(fov, "right")?,
+                    num(fov, "top")?,
+                    num(fov, "bottom")?,
+                );
+                if r < l || b < t || r - l >= 65_536.0 || b - t >= 65_536.0 {
+                    return Err(Error::syntax(
+                        F,
+                        line_of(fov),
+                        "a field of view with left ≤ right and top ≤ bottom",
+                        format!("left {l}, right {r}, top {t}, bottom {b}"),
+                    ));
+                }
+                (l, t, [(r - l + 1.0) as u32, (b - t + 1.0) as u32])
+            }
+            None => (0.0, 0.0, [0, 0]),
+        };
+        const SUB: f64 = 64.0;
+        let fx = num(intr, "focalLengthU")? / SUB;
+        let fy = num(intr, "focalLengthV")? / SUB;
+        let cx = num(intr, "centerPointU")? / SUB - left;
+        let cy = num(intr, "centerPointV")? / SUB - top;
+        if fx <= 0.0 || fy <= 0.0 {
+            return Err(Error::syntax(
+                F,
+                line_of(intr),
+                "positive focal lengths",
+                format!("{fx}, {fy}"),
+            ));
+        }
+        let mut distortion = Vec::with_capacity(4);
+        for a in [
+            "radialDistortion1",
+            "radialDistortion2",
+            "tangentalDistortion1",
+            "tangentalDistortion2",
+        ] {
+            distortion.push(if intr.attribute(a).is_some() {
+                num(intr, a)? / SUB
+            } else {
+                0.0
+            });
+        }
+        let mut m = [0.0; 9];
+        for (i, slot) in m.iter_mut().enumerate() {
+            *slot = num(tf, &format!("r{}{}", i / 3 + 1, i % 3 + 1))?;
+        }
+        let m = Matrix3::from_row_slice(&m);
+        // A calibration's rotation must be orthonormal; renormalise tiny rounding, refuse the rest.
+        if (m * m.transpose() - Matrix3::identity()).norm() > 1e-3 {
+            return Err(Error::syntax(
+                F,
+                line_of(tf),
+                "an orthonormal rotation r11 … r33",
+                "a matrix that is not a rotation",
+            ));
+        }
+        let position: Vector3<f64> =
+            Vector3::new(num(tf, "x")?, num(tf, "y")?, num(tf, "z")?) / 1000.0;
+        let flip = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let camera_from_world = flip * Rotation3::from_matrix(&m);
+        let translation_m: Vector3<f64> = -(camera_from_world * position);
+        cams.push(Camera {
+            name,
+            size,
+            k: Matrix3::new(fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0),
+            distortion,
+            fisheye: false,
+            camera_from_world,
+            translation_m,
+        });
+    }
+    if cams.is_empty() {
+        return Err(Error::syntax(
+            F,
+            1,
+            "at least one <camera> with <intrinsic> and <transform> under <cameras>",
+            "none",
+        ));
+    }
+    Ok(cams)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -397,5 +537,77 @@ mod tests {
             c.project_undistorted(&Vector3::new(0.2, 0.0, 0.0)).unwrap(),
             [370.0, 240.0]
         );
+    }
+
+    const QCA: &str = r#"<?xml version="1.0" encoding="UTF-8"?>
+<QTM_Parameters_Ver_1.25>
+  <calibration source="test.qca" type="regular" wandLength="601.1">
+    <results std-dev="1.9" min-max-diff="41.0"/>
+    <cameras>
+      <camera active="1" serial="12345" model="Miqus Video" avg-residual="0.4">
+        <fov_marker left="0" top="0" right="1919" bottom="1087"/>
+        <fov_video left="64" top="32" right="1983" bottom="1111"/>
+        <transform x="0" y="-3000" z="1000" r11="1" r12="0" r13="0" r21="0" r22="0" r23="1" r31="0" r32="-1" r33="0"/>
+        <intrinsic focallength="8.0" sensorMinU="0" sensorMaxU="1" sensorMinV="0" sensorMaxV="1"
+                   focalLengthU="64000" focalLengthV="64000" centerPointU="65536" centerPointV="36608"
+                   skew="0" radialDistortion1="-6.4" radialDistortion2="0.64" radialDistortion3="0"
+                   tangentalDistortion1="0" tangentalDistortion2="0"/>
+      </camera>
+      <camera active="1" serial="marker-only" model="Miqus M3"/>
+    </cameras>
+  </calibration>
+</QTM_Parameters_Ver_1.25>"#;
+
+    #[test]
+    fn qualisys_qca_maps_to_opencv_conventions() {
+        let cams = read_qualisys_qca(QCA.as_bytes()).unwrap();
+        assert_eq!(cams.len(), 1, "cameras without intrinsics are skipped");
+        let c = &cams[0];
+        assert_eq!(c.name, "12345");
+        assert_eq!(c.size, [1920, 1080]);
+        // 65536 / 64 − left 64 = 960; 36608 / 64 − top 32 = 540.
+        assert_eq!(
+            (c.k[(0, 0)], c.k[(0, 2)], c.k[(1, 2)]),
+            (1000.0, 960.0, 540.0)
+        );
+        assert_eq!(c.distortion, vec![-0.1, 0.01, 0.0, 0.0]);
+        assert!((c.centre_world() - Vector3::new(0.0, -3.0, 1.0)).norm() < 1e-12);
+        // The camera looks along world +y with Z up: straight ahead hits the principal point,
+        // a point to the right lands right of it and a point above lands higher in the image.
+        let ahead = c.project_undistorted(&Vector3::new(0.0, 0.0, 1.0)).unwrap();
+        assert!(
+            (ahead[0] - 960.0).abs() < 1e-9 && (ahead[1] - 540.0).abs() < 1e-9,
+            "{ahead:?}"
+        );
+        let right = c.project_undistorted(&Vector3::new(0.3, 0.0, 1.0)).unwrap();
+        assert!((right[0] - 1060.0).abs() < 1e-9, "{right:?}");
+        let up = c.project_undistorted(&Vector3::new(0.0, 0.0, 1.3)).unwrap();
+        assert!((up[1] - 440.0).abs() < 1e-9, "{up:?}");
+        assert!(
+            c.project_undistorted(&Vector3::new(0.0, -6.0, 1.0))
+                .is_none(),
+            "behind the camera"
+        );
+    }
+
+    #[test]
+    fn bad_qca_is_an_error_with_a_line() {
+        let e = read_qualisys_qca("<calibration><cameras>".as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("XML"), "{e}");
+        let e = read_qualisys_qca(QCA.replace("r22=\"0\"", "r22=\"x\"").as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 9") && e.contains("r22"), "{e}");
+        let e = read_qualisys_qca(QCA.replace("r11=\"1\"", "r11=\"3\"").as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("orthonormal"), "{e}");
+        let e = read_qualisys_qca(QCA.replace("<intrinsic", "<lens").as_bytes())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("at least one <camera>"), "{e}");
+        assert!(read_qualisys_qca("<a/>".as_bytes()).is_err());
     }
 }

@@ -59,6 +59,9 @@ pub enum Error {
         /// Why not.
         reason: String,
     },
+    /// The format of a file could not be told from its name or content.
+    #[error("{0}")]
+    UnknownFormat(String),
     /// MCAP writing failed.
     #[error("MCAP: {0}")]
     Mcap(#[from] mcap::McapError),

@@ -9,6 +9,7 @@
 pub mod bvh;
 pub mod c3d;
 pub mod calibration;
+mod detect;
 mod error;
 pub mod foxglove;
 pub mod json;
@@ -19,4 +20,5 @@ mod num;
 pub mod synth;
 pub mod trc;
 
+pub use detect::MocapFormat;
 pub use error::{Error, Imported, Result};
