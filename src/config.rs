@@ -40,7 +40,52 @@ pub enum Command {
     },
     /// Run a benchmark suite and print one JSON object per case and line.
     Bench(BenchArgs),
+    /// Read and write mocap files without a server: import, export, info.
+    Motion {
+        #[command(subcommand)]
+        command: MotionCommand,
+    },
 }
+
+#[derive(Debug, Subcommand)]
+pub enum MotionCommand {
+    /// Read a mocap file (BVH, C3D, TRC, Kinect CSV) and write it as Orchesis motion JSON.
+    Import {
+        /// The file to read.
+        file: PathBuf,
+        /// Its format; by default from the file name, else from its first bytes.
+        #[arg(long)]
+        format: Option<formats::MocapFormat>,
+        /// Where to write the motion JSON.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write a motion (motion JSON, or any readable mocap file) in another format.
+    Export {
+        /// The motion to read (motion JSON, BVH, C3D, TRC or Kinect CSV).
+        file: PathBuf,
+        /// Output format.
+        #[arg(long)]
+        format: crate::export::ExportFormat,
+        /// Where to write it.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Print what a mocap file holds: joints, frames, rate, duration, units, warnings.
+    Info {
+        /// The file to read.
+        file: PathBuf,
+        /// Its format; by default from the file name, else from its first bytes.
+        #[arg(long)]
+        format: Option<formats::MocapFormat>,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Free disk space the blob store keeps by default: 1 GiB.
+pub const DEFAULT_MIN_FREE_BYTES: u64 = 1 << 30;
 
 #[derive(Debug, Subcommand)]
 pub enum AdminCommand {
@@ -147,7 +192,7 @@ pub struct ServeArgs {
     #[arg(long, env = "ORCHESIS_MAX_CONCURRENT_UPLOADS", default_value_t = 32)]
     pub max_concurrent_uploads: usize,
     /// Free disk space to keep on the data disk; uploads that would eat into it get 507.
-    #[arg(long, env = "ORCHESIS_MIN_FREE_BYTES", default_value_t = 1 << 30)]
+    #[arg(long, env = "ORCHESIS_MIN_FREE_BYTES", default_value_t = DEFAULT_MIN_FREE_BYTES)]
     pub min_free_bytes: u64,
     /// Largest JSON request body, in bytes.
     #[arg(long, env = "ORCHESIS_JSON_BODY_LIMIT", default_value_t = 1 << 20)]

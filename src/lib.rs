@@ -3,8 +3,10 @@
 
 pub mod bench;
 pub mod config;
+pub mod export;
 pub mod http;
 pub mod metrics;
+pub mod motion_cli;
 pub mod state;
 pub mod worker;
 
@@ -31,6 +33,16 @@ pub async fn open_store(args: &config::StoreArgs) -> anyhow::Result<store::Store
         .with_context(|| format!("opening {}", store::redact_url(&url)))?;
     store.migrate().await.context("running migrations")?;
     Ok(store)
+}
+
+/// Opens the local blob store of `args` for `orchesis work`, whose jobs read and write blobs.
+pub async fn open_blobs(args: &config::StoreArgs) -> anyhow::Result<blob::BlobStore> {
+    blob::BlobStore::open_local(blob::StoreConfig {
+        root: args.blob_dir(),
+        min_free_bytes: config::DEFAULT_MIN_FREE_BYTES,
+    })
+    .await
+    .with_context(|| format!("opening blob store in {}", args.blob_dir().display()))
 }
 
 /// Builds the application state for `serve`.
@@ -72,6 +84,8 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let mut pool = pool;
+    pool.blobs = Some(state.blobs.clone());
     let workers = tokio::spawn(worker::run_pool(
         state.store.clone(),
         pool,

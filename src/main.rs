@@ -20,8 +20,12 @@ fn main() -> anyhow::Result<()> {
         }
         return Ok(());
     }
+    let command = match cli.command {
+        Command::Motion { command } => return orchesis::motion_cli::run(command),
+        other => other,
+    };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
-    runtime.block_on(run(cli.command))
+    runtime.block_on(run(command))
 }
 
 async fn run(command: Command) -> anyhow::Result<()> {
@@ -53,7 +57,8 @@ async fn run(command: Command) -> anyhow::Result<()> {
         }
         Command::Work(args) => {
             let store = orchesis::open_store(&args.store).await?;
-            let config = args.worker.pool_config();
+            let mut config = args.worker.pool_config();
+            config.blobs = Some(orchesis::open_blobs(&args.store).await?);
             println!("orchesis worker pool running {} workers", config.workers);
             let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
             let pool = tokio::spawn(orchesis::worker::run_pool(
@@ -121,7 +126,9 @@ async fn run(command: Command) -> anyhow::Result<()> {
             store.close().await;
             Ok(())
         }
-        Command::Bench(_) => unreachable!("handled before the runtime starts"),
+        Command::Bench(_) | Command::Motion { .. } => {
+            unreachable!("handled before the runtime starts")
+        }
     }
 }
 

@@ -31,6 +31,9 @@ pub struct CreateJob {
     pub priority: i64,
     /// Attempts before the job is dead (default 5).
     pub max_attempts: Option<i64>,
+    /// The take the job works on, if any (listed by `GET /api/v1/jobs?take=`).
+    #[serde(default)]
+    pub take: Option<Uuid>,
 }
 
 pub async fn create(
@@ -49,14 +52,17 @@ pub async fn create(
             "must be a JSON object",
         )]));
     }
-    let new = NewJob {
-        kind: body.kind,
-        params,
-        inputs: body.inputs,
-        priority: body.priority,
-        max_attempts: body.max_attempts.unwrap_or(5),
-        algorithm_version: 1,
-    };
+    let mut new = NewJob::new(body.kind, params);
+    new.inputs = body.inputs;
+    new.priority = body.priority;
+    new.max_attempts = body.max_attempts.unwrap_or(5);
+    new.take = body.take;
+    if body.kind == JobKind::Import {
+        new.algorithm_version = store::jobs::IMPORT_ALGORITHM_VERSION;
+    }
+    if let Some(take) = body.take {
+        state.store.get::<store::model::TakeData>(take).await?;
+    }
     let job = state.store.enqueue(&actor.id, new).await?;
     state.job_wake.notify_one();
     Ok((StatusCode::CREATED, Json(job)))
@@ -66,6 +72,8 @@ pub async fn create(
 #[serde(deny_unknown_fields)]
 pub struct ListJobs {
     state: Option<JobState>,
+    kind: Option<JobKind>,
+    take: Option<Uuid>,
     cursor: Option<Uuid>,
     limit: Option<u32>,
 }
@@ -78,7 +86,15 @@ pub async fn list(
     Ok(Json(
         state
             .store
-            .list_jobs(q.state, q.cursor, q.limit.unwrap_or(100))
+            .list_jobs(
+                &store::jobs::JobFilter {
+                    state: q.state,
+                    kind: q.kind,
+                    take: q.take,
+                },
+                q.cursor,
+                q.limit.unwrap_or(100),
+            )
             .await?,
     ))
 }

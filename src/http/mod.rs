@@ -6,6 +6,7 @@ pub mod error;
 mod extract;
 pub mod jobs;
 mod meta;
+mod motions;
 pub mod openapi;
 mod resources;
 mod tokens;
@@ -62,6 +63,7 @@ pub fn app(state: AppState) -> Router {
     // take hours for one file), but each request body is bounded.
     let media_api = uploads::routes()
         .merge(uploads::download_routes())
+        .merge(motions::routes())
         .route("/api/v1/jobs/{id}/events", get(jobs::events))
         .layer(DefaultBodyLimit::disable())
         .layer(RequestBodyLimitLayer::new(settings.chunk_body_limit));

@@ -108,7 +108,7 @@ fn record_response<T: Entity>(status: StatusCode, record: &Record<T>) -> Respons
     response
 }
 
-async fn list<T: Entity>(
+pub(super) async fn list<T: Entity>(
     State(state): State<AppState>,
     _: Read,
     ApiQuery(q): ApiQuery<ListQuery>,
@@ -141,7 +141,7 @@ async fn list<T: Entity>(
     Ok(Json(page))
 }
 
-async fn read<T: Entity>(
+pub(super) async fn read<T: Entity>(
     State(state): State<AppState>,
     _: Read,
     ApiPath(id): ApiPath<Uuid>,
@@ -233,7 +233,7 @@ async fn patch<T: Entity>(
     ))
 }
 
-async fn delete<T: Entity>(
+pub(super) async fn delete<T: Entity>(
     State(state): State<AppState>,
     Admin(actor): Admin,
     ApiPath(id): ApiPath<Uuid>,

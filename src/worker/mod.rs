@@ -5,6 +5,7 @@
 //! expired leases. CPU work never runs on an async thread: it goes to `spawn_blocking`,
 //! bounded by a semaphore. A panic fails the job, not the process.
 
+mod import;
 mod noop;
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -61,16 +62,25 @@ impl JobContext {
     }
 }
 
+/// What a job may use besides its parameters: the stores, and the runtime to reach them from
+/// the blocking thread the job runs on.
+#[derive(Debug, Clone)]
+pub struct JobEnv {
+    pub store: Store,
+    /// Where inputs are read and results written; jobs that need it fail permanently without.
+    pub blobs: Option<blob::BlobStore>,
+    pub runtime: tokio::runtime::Handle,
+}
+
 /// Runs one job's computation (on a blocking thread).
-fn execute(job: &Job, ctx: &JobContext) -> Result<serde_json::Value, JobError> {
+fn execute(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Value, JobError> {
     match job.kind {
         JobKind::Noop => noop::run(&job.params, ctx),
-        JobKind::Import | JobKind::Estimate | JobKind::Notate | JobKind::Export => {
-            Err(JobError::Permanent(format!(
-                "job kind `{}` is not available in this version of Orchesis",
-                job.kind
-            )))
-        }
+        JobKind::Import => import::run(job, ctx, env),
+        JobKind::Estimate | JobKind::Notate | JobKind::Export => Err(JobError::Permanent(format!(
+            "job kind `{}` is not available in this version of Orchesis",
+            job.kind
+        ))),
     }
 }
 
@@ -78,6 +88,7 @@ fn execute(job: &Job, ctx: &JobContext) -> Result<serde_json::Value, JobError> {
 #[derive(Debug, Clone)]
 pub struct Worker {
     store: Store,
+    blobs: Option<blob::BlobStore>,
     owner: String,
     lease_ms: i64,
     cpu: Arc<Semaphore>,
@@ -87,10 +98,17 @@ impl Worker {
     pub fn new(store: Store, owner: String, lease: Duration, cpu: Arc<Semaphore>) -> Self {
         Self {
             store,
+            blobs: None,
             owner,
             lease_ms: lease.as_millis() as i64,
             cpu,
         }
+    }
+
+    /// Gives the worker's jobs a blob store to read inputs from and write results to.
+    pub fn with_blobs(mut self, blobs: Option<blob::BlobStore>) -> Self {
+        self.blobs = blobs;
+        self
     }
 
     /// Claims and runs one job, or reports the queue empty.
@@ -132,9 +150,14 @@ impl Worker {
         let outcome = {
             let permit = self.cpu.clone().acquire_owned().await;
             let (job2, ctx2) = (job.clone(), ctx.clone());
+            let env = JobEnv {
+                store: self.store.clone(),
+                blobs: self.blobs.clone(),
+                runtime: tokio::runtime::Handle::current(),
+            };
             let result = tokio::task::spawn_blocking(move || {
                 let _permit = permit;
-                execute(&job2, &ctx2)
+                execute(&job2, &ctx2, &env)
             })
             .await;
             beat.abort();
@@ -192,6 +215,8 @@ pub struct PoolConfig {
     pub poll: Duration,
     /// How long shutdown waits for running jobs before leaving them to lease expiry.
     pub shutdown_grace: Duration,
+    /// The blob store jobs read their inputs from and write their results to.
+    pub blobs: Option<blob::BlobStore>,
 }
 
 impl Default for PoolConfig {
@@ -203,6 +228,7 @@ impl Default for PoolConfig {
             lease: Duration::from_secs(10),
             poll: Duration::from_millis(500),
             shutdown_grace: Duration::from_secs(20),
+            blobs: None,
         }
     }
 }
@@ -227,7 +253,8 @@ pub async fn run_pool(
             format!("pid{host}-w{i}-{}", uuid::Uuid::new_v4().simple()),
             config.lease,
             cpu.clone(),
-        );
+        )
+        .with_blobs(config.blobs.clone());
         let (wake, mut shutdown, poll) = (wake.clone(), shutdown.clone(), config.poll);
         tasks.spawn(async move {
             loop {

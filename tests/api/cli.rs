@@ -178,3 +178,97 @@ fn migrate_and_check_config() {
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stdout).contains("listen: 0.0.0.0:9999"));
 }
+
+/// `orchesis motion import|info|export` work on files alone: a BVH becomes motion JSON, whose
+/// info is right, and which exports back to BVH with the same channels; bad input fails with a
+/// message that names the file and line, and leaves no output file behind.
+#[test]
+fn motion_import_info_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = formats::synth::humanoid_take(90, 30.0);
+    let bvh = dir.path().join("take.bvh");
+    let mut text = Vec::new();
+    formats::bvh::write(&mut text, &m).unwrap();
+    std::fs::write(&bvh, &text).unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+
+    let (ok, out, err) = run(&["motion", "import", &p("take.bvh"), "--out", &p("m.json")]);
+    assert!(ok, "{err}");
+    assert!(out.contains("90 frames at 30 fps"), "{out}");
+    let (ok, out, err) = run(&["motion", "info", &p("m.json"), "--json"]);
+    assert!(ok, "{err}");
+    let info: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(info["format"], "json");
+    assert_eq!(info["frames"], 90);
+    assert_eq!(info["fps"], 30.0);
+    assert_eq!(info["joints"], m.skeleton.joints().len());
+    assert_eq!(info["source_unit"], m.source.unit_name());
+    let (ok, out, _) = run(&["motion", "info", &p("take.bvh")]);
+    assert!(
+        ok && out.contains("format:    bvh") && out.contains("duration:  3.000 s"),
+        "{out}"
+    );
+
+    for format in ["bvh", "trc", "mcap", "json"] {
+        let target = p(&format!("back.{format}"));
+        let (ok, _, err) = run(&[
+            "motion",
+            "export",
+            &p("m.json"),
+            "--format",
+            format,
+            "--out",
+            &target,
+        ]);
+        assert!(ok, "{format}: {err}");
+        assert!(std::fs::metadata(&target).unwrap().len() > 0);
+    }
+    let back = formats::bvh::read(std::fs::File::open(p("back.bvh")).unwrap())
+        .unwrap()
+        .motion;
+    let (motion::MotionData::Channels { values: a }, motion::MotionData::Channels { values: b }) =
+        (&m.data, &back.data)
+    else {
+        panic!("channels expected");
+    };
+    assert_eq!(a.len(), b.len());
+    assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9));
+
+    // A garbled number: an error naming the file and the line, and no output file.
+    let lines: Vec<String> = String::from_utf8(text)
+        .unwrap()
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    let mut bad = lines.clone();
+    let last = bad.len() - 1;
+    bad[last] = bad[last].replacen(' ', " x ", 1);
+    std::fs::write(dir.path().join("bad.bvh"), bad.join("\n")).unwrap();
+    let (ok, _, err) = run(&["motion", "import", &p("bad.bvh"), "--out", &p("bad.json")]);
+    assert!(!ok);
+    assert!(
+        err.contains("bad.bvh") && err.contains(&format!("line {}", last + 1)),
+        "{err}"
+    );
+    assert!(!dir.path().join("bad.json").exists());
+    let (ok, _, err) = run(&[
+        "motion",
+        "import",
+        &p("m.json"),
+        "--format",
+        "fbx",
+        "--out",
+        &p("x.json"),
+    ]);
+    assert!(!ok && err.contains("unknown mocap format"), "{err}");
+    let (ok, _, err) = run(&[
+        "motion",
+        "export",
+        &p("m.json"),
+        "--format",
+        "fbx",
+        "--out",
+        &p("x"),
+    ]);
+    assert!(!ok && err.contains("unknown export format"), "{err}");
+}

@@ -8,5 +8,6 @@ mod cli;
 mod crash;
 mod interop;
 mod jobs;
+mod motions;
 mod resources;
 mod tus;

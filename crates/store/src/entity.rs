@@ -257,7 +257,7 @@ fn build_filter<T: Entity>(f: &ListFilter) -> Result<Where, StoreError> {
         }
     }
     if let Some(t) = f.take {
-        if table == "cameras" || table == "assets" {
+        if table == "cameras" || table == "assets" || table == "motions" {
             w.push("take_id = ?", vec![text(&t.to_string())]);
         } else {
             unsupported.push("take");
@@ -429,6 +429,46 @@ impl Store {
         let record = Self::insert_tx(&mut tx, actor, data).await?;
         tx.commit().await?;
         Ok(record)
+    }
+
+    /// Replaces every data column of record `id` inside an open write transaction, bumping its
+    /// version (used where a job's re-run rewrites what it made before).
+    pub(crate) async fn replace_tx<T: Entity>(
+        tx: &mut Tx,
+        actor: &str,
+        id: Uuid,
+        data: T,
+    ) -> Result<Record<T>, StoreError> {
+        check_references(tx, &data).await?;
+        let now = now_ms();
+        let sets: Vec<String> = T::COLUMNS
+            .iter()
+            .enumerate()
+            .map(|(i, c)| format!("{c} = ${}", i + 3))
+            .collect();
+        let sql = format!(
+            "UPDATE {} SET version = version + 1, updated_ms = $1, {} WHERE id = $2 RETURNING version, created_ms",
+            T::TABLE,
+            sets.join(", ")
+        );
+        let q = sqlx::query(&sql).bind(now).bind(id.to_string());
+        let row = bind_all(q, data.values())
+            .fetch_optional(&mut **tx)
+            .await
+            .map_err(|e| map_write_error(&data, e.into()))?
+            .ok_or_else(|| StoreError::NotFound {
+                entity: T::NAME,
+                id: id.to_string(),
+            })?;
+        write_links(tx, id, &data).await?;
+        Self::audit(tx, actor, "replace", T::NAME, &id.to_string()).await?;
+        Ok(Record {
+            id,
+            version: row.try_get("version")?,
+            created_at: Timestamp(row.try_get("created_ms")?),
+            updated_at: Timestamp(now),
+            data,
+        })
     }
 
     /// Inserts inside an open write transaction (used by uploads that create an asset).

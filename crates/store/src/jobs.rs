@@ -86,6 +86,8 @@ pub struct NewJob {
     pub max_attempts: i64,
     /// Version of the algorithm that will compute the result; part of the result key.
     pub algorithm_version: u32,
+    /// The take the job works on, if it works on one (not part of the result key).
+    pub take: Option<Uuid>,
 }
 
 impl NewJob {
@@ -97,6 +99,7 @@ impl NewJob {
             priority: 0,
             max_attempts: 5,
             algorithm_version: 1,
+            take: None,
         }
     }
 
@@ -111,6 +114,14 @@ impl NewJob {
         ]);
         hex::encode(Sha256::digest(canonical.to_string().as_bytes()))
     }
+}
+
+/// Which jobs a list returns; `None` matches all.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct JobFilter {
+    pub state: Option<JobState>,
+    pub kind: Option<JobKind>,
+    pub take: Option<Uuid>,
 }
 
 /// Progress a job reports while it runs.
@@ -142,11 +153,13 @@ pub struct Job {
     pub created_at: Timestamp,
     pub updated_at: Timestamp,
     pub finished_at: Option<Timestamp>,
+    /// The take the job works on, if any.
+    pub take_id: Option<Uuid>,
 }
 
 const JOB_COLUMNS: &str = "id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
     run_after_ms, lease_owner, lease_expires_ms, progress_done, progress_total, progress_stage, progress_message, \
-    last_error, created_ms, updated_ms, finished_ms";
+    last_error, created_ms, updated_ms, finished_ms, take_id";
 
 fn corrupt(detail: impl fmt::Display) -> StoreError {
     StoreError::Corrupt {
@@ -182,6 +195,10 @@ fn job_from_row(row: &sqlx::any::AnyRow) -> Result<Job, StoreError> {
         created_at: Timestamp(row.try_get("created_ms")?),
         updated_at: Timestamp(row.try_get("updated_ms")?),
         finished_at: row.try_get::<Option<i64>, _>("finished_ms")?.map(Timestamp),
+        take_id: row
+            .try_get::<Option<String>, _>("take_id")?
+            .map(|t| Uuid::parse_str(&t).map_err(corrupt))
+            .transpose()?,
     })
 }
 
@@ -199,9 +216,34 @@ pub fn backoff_delay_ms(attempt: i64, base_ms: i64, max_ms: i64, unit_random: f6
 pub const BACKOFF_BASE_MS: i64 = 1_000;
 pub const BACKOFF_MAX_MS: i64 = 10 * 60_000;
 
+/// Version of the mocap import; part of its result key, so a new version imports again.
+pub const IMPORT_ALGORITHM_VERSION: u32 = 1;
+
+/// The `import` job that turns mocap asset `asset` (content `sha256`) into a motion. Uploads
+/// enqueue it in the transaction that creates the asset, so no mocap asset is left unimported.
+pub fn import_job(asset: Uuid, take: Uuid, sha256: &str) -> NewJob {
+    let mut job = NewJob::new(JobKind::Import, serde_json::json!({ "asset": asset }));
+    job.inputs = vec![sha256.to_owned()];
+    job.algorithm_version = IMPORT_ALGORITHM_VERSION;
+    job.take = Some(take);
+    job
+}
+
 impl Store {
     /// Adds a job to the queue.
     pub async fn enqueue(&self, actor: &str, new: NewJob) -> Result<Job, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let id = Self::enqueue_tx(&mut tx, actor, new).await?;
+        tx.commit().await?;
+        self.get_job(id).await
+    }
+
+    /// Adds a job inside an open write transaction.
+    pub(crate) async fn enqueue_tx(
+        tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+        actor: &str,
+        new: NewJob,
+    ) -> Result<Uuid, StoreError> {
         if new.max_attempts < 1 || new.max_attempts > 100 {
             return Err(StoreError::invalid(
                 "/max_attempts",
@@ -210,11 +252,10 @@ impl Store {
         }
         let id = Uuid::now_v7();
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
         sqlx::query(
             "INSERT INTO jobs (id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
-             run_after_ms, progress_done, progress_total, created_ms, updated_ms) \
-             VALUES ($1, $2, $3, $4, $5, 'queued', $6, 0, $7, $8, 0, 0, $9, $10)",
+             run_after_ms, progress_done, progress_total, created_ms, updated_ms, take_id) \
+             VALUES ($1, $2, $3, $4, $5, 'queued', $6, 0, $7, $8, 0, 0, $9, $10, $11)",
         )
         .bind(id.to_string())
         .bind(new.kind.to_string())
@@ -226,11 +267,11 @@ impl Store {
         .bind(now)
         .bind(now)
         .bind(now)
-        .execute(&mut *tx)
+        .bind(new.take.map(|t| t.to_string()))
+        .execute(&mut **tx)
         .await?;
-        Self::audit(&mut tx, actor, "create", "job", &id.to_string()).await?;
-        tx.commit().await?;
-        self.get_job(id).await
+        Self::audit(tx, actor, "create", "job", &id.to_string()).await?;
+        Ok(id)
     }
 
     pub async fn get_job(&self, id: Uuid) -> Result<Job, StoreError> {
@@ -250,14 +291,17 @@ impl Store {
     /// Jobs in creation order after `cursor`, optionally in one state.
     pub async fn list_jobs(
         &self,
-        state: Option<JobState>,
+        filter: &JobFilter,
         cursor: Option<Uuid>,
         limit: u32,
     ) -> Result<Vec<Job>, StoreError> {
         let rows = sqlx::query(&format!(
-            "SELECT {JOB_COLUMNS} FROM jobs WHERE ($1 = '' OR state = $1) AND id > $2 ORDER BY id LIMIT $3"
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE ($1 = '' OR state = $1) AND ($2 = '' OR kind = $2) \
+             AND ($3 = '' OR take_id = $3) AND id > $4 ORDER BY id LIMIT $5"
         ))
-        .bind(state.map(|s| s.to_string()).unwrap_or_default())
+        .bind(filter.state.map(|s| s.to_string()).unwrap_or_default())
+        .bind(filter.kind.map(|k| k.to_string()).unwrap_or_default())
+        .bind(filter.take.map(|t| t.to_string()).unwrap_or_default())
         .bind(cursor.map(|c| c.to_string()).unwrap_or_default())
         .bind(i64::from(limit.clamp(1, 1000)))
         .fetch_all(self.pool())

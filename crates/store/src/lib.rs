@@ -10,6 +10,7 @@ mod entity;
 mod error;
 pub mod jobs;
 pub mod model;
+mod motions;
 pub mod testing;
 mod tokens;
 mod uploads;

@@ -97,6 +97,15 @@ impl Column for u32 {
     }
 }
 
+impl Column for f64 {
+    fn to_val(&self) -> Val {
+        Val::Real(Some(*self))
+    }
+    fn read(row: &AnyRow, column: &str) -> Result<Self, sqlx::Error> {
+        row.try_get(column)
+    }
+}
+
 impl Column for Option<f64> {
     fn to_val(&self) -> Val {
         Val::Real(*self)
@@ -150,7 +159,7 @@ macro_rules! json_column {
         }
     )*};
 }
-json_column!(Vec<Uuid>, Vec<f64>, [f64; 9], RigidPose);
+json_column!(Vec<Uuid>, Vec<f64>, Vec<String>, [f64; 9], RigidPose);
 
 /// Stores a closed enum as its kebab-case text.
 macro_rules! text_enum_column {
@@ -861,6 +870,66 @@ pub struct AuditEntry {
     pub action: String,
     pub entity: String,
     pub entity_id: String,
+}
+
+/// A motion of a take: joints over time, made by an import job from a mocap asset (later also
+/// by pose estimation). The motion itself is the Orchesis motion JSON in blob `sha256`; this
+/// record describes it. Only jobs create motions, so there is no validation for clients here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MotionInfo {
+    pub take_id: Uuid,
+    /// The asset it was imported from, if any (and while that asset exists).
+    #[serde(default)]
+    pub asset_id: Option<Uuid>,
+    /// The asset's name, or what the motion was made by.
+    pub name: String,
+    /// The source format (`bvh`, `c3d`, `trc`, `kinect-csv`, `json`).
+    pub format: String,
+    /// `channels` (joint rotations, as BVH) or `positions` (markers or keypoints).
+    pub data_kind: String,
+    pub fps: f64,
+    pub frame_count: i64,
+    pub joint_count: i64,
+    pub duration_ms: i64,
+    /// SHA-256 of the motion JSON blob.
+    pub sha256: String,
+    /// Size of the motion JSON, bytes.
+    pub size: i64,
+    /// Non-fatal problems the reader reported.
+    pub warnings: Vec<String>,
+    /// Result key of the job that made it: a re-run replaces this record, never adds one.
+    pub source_key: String,
+}
+
+impl Entity for MotionInfo {
+    const TABLE: &'static str = "motions";
+    const NAME: &'static str = "motion";
+    const TEXT_COLUMNS: &'static [&'static str] = &["name", "format"];
+    columns!(
+        take_id,
+        asset_id,
+        name,
+        format,
+        data_kind,
+        fps,
+        frame_count,
+        joint_count,
+        duration_ms,
+        sha256,
+        size,
+        warnings,
+        source_key
+    );
+
+    fn references(&self) -> Vec<Reference> {
+        let mut r = vec![Reference::new("/take_id", "takes", self.take_id)];
+        r.extend(
+            self.asset_id
+                .map(|a| Reference::new("/asset_id", "assets", a).within("take_id", self.take_id)),
+        );
+        r
+    }
 }
 
 #[cfg(test)]

@@ -279,6 +279,7 @@ impl Store {
         }
         put_blob_tx(&mut tx, sha256, size).await?;
         let record = Self::insert_tx(&mut tx, actor, data).await?;
+        Self::enqueue_follow_up(&mut tx, actor, &record).await?;
         sqlx::query("UPDATE uploads SET asset_id = $1 WHERE id = $2")
             .bind(record.id.to_string())
             .bind(id.to_string())
@@ -321,7 +322,26 @@ impl Store {
         }
         put_blob_tx(&mut tx, &data.sha256, data.size).await?;
         let record = Self::insert_tx(&mut tx, actor, data).await?;
+        Self::enqueue_follow_up(&mut tx, actor, &record).await?;
         tx.commit().await?;
         Ok((record, true))
+    }
+
+    /// Enqueues what a new asset needs, in the transaction that creates it: a mocap asset is
+    /// imported into a motion.
+    async fn enqueue_follow_up(
+        tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+        actor: &str,
+        asset: &Record<AssetData>,
+    ) -> Result<(), StoreError> {
+        if asset.data.kind == AssetKind::Mocap {
+            Self::enqueue_tx(
+                tx,
+                actor,
+                crate::jobs::import_job(asset.id, asset.data.take_id, &asset.data.sha256),
+            )
+            .await?;
+        }
+        Ok(())
     }
 }

@@ -1,0 +1,135 @@
+//! `orchesis motion import|export|info`: the format readers and writers without a server.
+
+use std::fs::File;
+use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::path::Path;
+
+use anyhow::Context;
+use formats::{Imported, MocapFormat};
+use motion::{Motion, MotionData};
+
+use crate::config::MotionCommand;
+use crate::export::ExportFormat;
+
+/// Reads a mocap file, choosing the reader from `format`, the file name or the first bytes.
+pub fn read_file(
+    path: &Path,
+    format: Option<MocapFormat>,
+) -> anyhow::Result<(MocapFormat, Imported)> {
+    let mut file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut head = Vec::with_capacity(4096);
+    (&mut file).take(4096).read_to_end(&mut head)?;
+    file.seek(SeekFrom::Start(0))?;
+    let name = path.file_name().and_then(|n| n.to_str());
+    let format = MocapFormat::resolve(format, name, &head)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let imported = format
+        .read(BufReader::with_capacity(1 << 20, file))
+        .with_context(|| format!("reading {} as {format}", path.display()))?;
+    Ok((format, imported))
+}
+
+/// Writes `m` to `out` in `format`, through a temporary file beside it so that a failed export
+/// never leaves a half-written file under the requested name.
+pub fn write_file(out: &Path, format: ExportFormat, m: &Motion) -> anyhow::Result<()> {
+    let dir = match out.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let tmp = tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
+    let name = out
+        .file_stem()
+        .and_then(|n| n.to_str())
+        .unwrap_or("motion")
+        .to_owned();
+    format
+        .write(tmp.as_file(), m, &name)
+        .with_context(|| format!("writing {format}"))?;
+    tmp.persist(out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
+/// A one-object summary of a motion, as `motion info --json` prints it.
+pub fn summary(format: MocapFormat, imported: &Imported) -> serde_json::Value {
+    let m = &imported.motion;
+    let joints: Vec<&str> = m
+        .skeleton
+        .joints()
+        .iter()
+        .map(|j| j.name.as_str())
+        .collect();
+    serde_json::json!({
+        "format": format.name(),
+        "data": match m.data { MotionData::Channels { .. } => "channels", MotionData::Positions { .. } => "positions" },
+        "joints": joints.len(),
+        "joint_names": joints,
+        "frames": m.frame_count(),
+        "fps": m.fps,
+        "duration_s": m.duration_secs(),
+        "source_unit": m.source.unit_name(),
+        "source_axes": format!("{:?}", m.source.axes),
+        "warnings": imported.warnings,
+    })
+}
+
+pub fn run(command: MotionCommand) -> anyhow::Result<()> {
+    match command {
+        MotionCommand::Import { file, format, out } => {
+            let (format, imported) = read_file(&file, format)?;
+            for w in &imported.warnings {
+                eprintln!("warning: {w}");
+            }
+            write_file(&out, ExportFormat::Json, &imported.motion)?;
+            let m = &imported.motion;
+            println!(
+                "imported {} ({format}): {} joints, {} frames at {} fps -> {}",
+                file.display(),
+                m.skeleton.joints().len(),
+                m.frame_count(),
+                m.fps,
+                out.display()
+            );
+        }
+        MotionCommand::Export { file, format, out } => {
+            let (_, imported) = read_file(&file, None)?;
+            for w in &imported.warnings {
+                eprintln!("warning: {w}");
+            }
+            write_file(&out, format, &imported.motion)?;
+            println!(
+                "exported {} as {format} -> {}",
+                file.display(),
+                out.display()
+            );
+        }
+        MotionCommand::Info { file, format, json } => {
+            let (format, imported) = read_file(&file, format)?;
+            let s = summary(format, &imported);
+            if json {
+                println!("{s}");
+            } else {
+                println!("file:      {}", file.display());
+                println!("format:    {}", s["format"].as_str().unwrap_or(""));
+                println!("data:      {}", s["data"].as_str().unwrap_or(""));
+                println!("joints:    {}", s["joints"]);
+                println!("frames:    {}", s["frames"]);
+                println!("rate:      {} fps", s["fps"]);
+                println!("duration:  {:.3} s", imported.motion.duration_secs());
+                println!(
+                    "units:     {} ({})",
+                    s["source_unit"].as_str().unwrap_or(""),
+                    s["source_axes"].as_str().unwrap_or("")
+                );
+                if imported.warnings.is_empty() {
+                    println!("warnings:  none");
+                }
+                for w in &imported.warnings {
+                    println!("warning:   {w}");
+                }
+            }
+        }
+    }
+    Ok(())
+}

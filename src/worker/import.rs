@@ -1,0 +1,165 @@
+//! The `import` job: reads a mocap asset's blob (BVH, C3D, TRC, Kinect CSV, motion JSON), stores
+//! the motion as Orchesis motion JSON in the blob store and records it as a motion of the take.
+//!
+//! The motion is recorded under the job's result key, so a re-run after a crash, or a second
+//! import of the same asset with the same parameters, replaces the motion instead of adding one.
+
+use std::io::{BufReader, BufWriter, Cursor, Read, Seek, SeekFrom, Write};
+
+use blob::Sha256Digest;
+use formats::MocapFormat;
+use motion::MotionData;
+use serde::Deserialize;
+use store::StoreError;
+use store::jobs::Job;
+use store::model::{AssetData, MotionInfo};
+use tokio::io::AsyncReadExt;
+use uuid::Uuid;
+
+use super::{JobContext, JobEnv, JobError};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Params {
+    /// The asset to import.
+    asset: Uuid,
+    /// The format, when neither the asset's name nor its content tells it.
+    #[serde(default)]
+    format: Option<String>,
+}
+
+fn store_error(e: StoreError) -> JobError {
+    match e {
+        StoreError::NotFound { .. } | StoreError::Invalid(_) => JobError::Permanent(e.to_string()),
+        other => JobError::Retryable(other.to_string()),
+    }
+}
+
+pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Value, JobError> {
+    let p: Params = serde_json::from_value(job.params.clone())
+        .map_err(|e| JobError::Permanent(format!("invalid import parameters: {e}")))?;
+    let explicit = p
+        .format
+        .as_deref()
+        .map(str::parse::<MocapFormat>)
+        .transpose()
+        .map_err(JobError::Permanent)?;
+    let blobs = env
+        .blobs
+        .as_ref()
+        .ok_or_else(|| JobError::Permanent("this worker has no blob store".into()))?;
+    let rt = &env.runtime;
+    let asset: store::Record<AssetData> =
+        rt.block_on(env.store.get(p.asset)).map_err(store_error)?;
+    let digest = Sha256Digest::from_hex(&asset.data.sha256)
+        .map_err(|e| JobError::Permanent(format!("asset {} has a bad hash: {e}", asset.id)))?;
+    ctx.report(0, 3, "reading");
+
+    // Read through a bridge from the async blob reader, so that large files stream.
+    let (mut reader, _len) = rt
+        .block_on(blobs.open(&digest))
+        .map_err(|e| JobError::Retryable(format!("opening the asset's blob: {e}")))?;
+    let mut head = vec![0u8; 4096];
+    let n = rt
+        .block_on(read_up_to(&mut reader, &mut head))
+        .map_err(|e| JobError::Retryable(format!("reading the asset's blob: {e}")))?;
+    head.truncate(n);
+    let file_name = asset
+        .data
+        .original_name
+        .as_deref()
+        .unwrap_or(&asset.data.name);
+    let format = MocapFormat::resolve(explicit, Some(file_name), &head)
+        .or_else(|_| MocapFormat::resolve(explicit, Some(&asset.data.name), &head))
+        .map_err(|e| JobError::Permanent(format!("{}: {e}", asset.data.name)))?;
+    let rest = tokio_util::io::SyncIoBridge::new_with_handle(reader, rt.clone());
+    let input = Read::chain(Cursor::new(head), BufReader::with_capacity(1 << 20, rest));
+    let imported = format.read(input).map_err(|e| {
+        // A file that does not parse will not parse on a retry either.
+        JobError::Permanent(format!("{} is not valid {format}: {e}", asset.data.name))
+    })?;
+    if ctx.should_stop() {
+        return Err(JobError::Retryable("stopped".into()));
+    }
+    ctx.report(1, 3, "writing");
+
+    // The motion JSON goes to a temporary file first (it can be larger than memory should
+    // hold), then streams into the blob store, which hashes and verifies it.
+    let m = &imported.motion;
+    let mut tmp = tempfile::tempfile()
+        .map_err(|e| JobError::Retryable(format!("creating a temporary file: {e}")))?;
+    {
+        let mut w = BufWriter::with_capacity(1 << 20, &mut tmp);
+        formats::json::write(&mut w, m)
+            .and_then(|()| w.flush().map_err(Into::into))
+            .map_err(|e| JobError::Retryable(format!("writing the motion JSON: {e}")))?;
+    }
+    tmp.seek(SeekFrom::Start(0))
+        .map_err(|e| JobError::Retryable(e.to_string()))?;
+    let store_err =
+        |e: blob::BlobError| JobError::Retryable(format!("storing the motion JSON: {e}"));
+    let mut writer = rt.block_on(blobs.writer()).map_err(store_err)?;
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = tmp
+            .read(&mut buf)
+            .map_err(|e| JobError::Retryable(format!("reading the motion JSON back: {e}")))?;
+        if n == 0 {
+            break;
+        }
+        rt.block_on(writer.write(&buf[..n])).map_err(store_err)?;
+    }
+    let info = rt.block_on(writer.finish(None, None)).map_err(store_err)?;
+    ctx.report(2, 3, "recording");
+
+    let record = rt
+        .block_on(
+            env.store.put_motion(
+                &format!("job:{}", job.id),
+                MotionInfo {
+                    take_id: asset.data.take_id,
+                    asset_id: Some(asset.id),
+                    name: asset.data.name.clone(),
+                    format: format.name().to_owned(),
+                    data_kind: match m.data {
+                        MotionData::Channels { .. } => "channels",
+                        MotionData::Positions { .. } => "positions",
+                    }
+                    .to_owned(),
+                    fps: m.fps,
+                    frame_count: m.frame_count() as i64,
+                    joint_count: m.skeleton.joints().len() as i64,
+                    duration_ms: (m.duration_secs() * 1000.0).round() as i64,
+                    sha256: info.digest.to_hex(),
+                    size: info.len as i64,
+                    warnings: imported.warnings.clone(),
+                    source_key: job.result_key.clone(),
+                },
+            ),
+        )
+        .map_err(store_error)?;
+    ctx.report(3, 3, "done");
+    Ok(serde_json::json!({
+        "motion_id": record.id,
+        "format": format.name(),
+        "frames": record.data.frame_count,
+        "joints": record.data.joint_count,
+        "warnings": record.data.warnings,
+    }))
+}
+
+/// Reads until `buf` is full or the reader ends; returns the bytes read.
+async fn read_up_to(
+    r: &mut (impl tokio::io::AsyncRead + Unpin),
+    buf: &mut [u8],
+) -> std::io::Result<usize> {
+    let mut filled = 0;
+    while filled < buf.len() {
+        let n = r.read(&mut buf[filled..]).await?;
+        if n == 0 {
+            break;
+        }
+        filled += n;
+    }
+    Ok(filled)
+}
