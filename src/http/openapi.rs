@@ -46,6 +46,34 @@ fn id_param(what: &str) -> utoipa::openapi::path::Parameter {
         .build()
 }
 
+/// Schemas of motions, which only jobs create: the record and its page.
+fn components_motion(components: &mut Vec<(String, RefOr<Schema>)>) {
+    use store::model::MotionInfo;
+    components.push(("MotionInfo".to_owned(), MotionInfo::schema()));
+    components.push((
+        "MotionRecord".to_owned(),
+        AllOfBuilder::new()
+            .item(Ref::from_schema_name("RecordMeta"))
+            .item(Ref::from_schema_name("MotionInfo"))
+            .into(),
+    ));
+    components.push((
+        "MotionPage".to_owned(),
+        ObjectBuilder::new()
+            .property(
+                "items",
+                utoipa::openapi::schema::ArrayBuilder::new()
+                    .items(Ref::from_schema_name("MotionRecord")),
+            )
+            .property(
+                "next_cursor",
+                ObjectBuilder::new().schema_type(Type::String),
+            )
+            .required("items")
+            .into(),
+    ));
+}
+
 /// Paths and schemas of one collection.
 fn collection<T: Entity + ToSchema>(
     paths: &mut Paths,
@@ -337,6 +365,60 @@ fn build() -> OpenApi {
             .parameter(id_param("asset"))
             .response("200", empty("The bytes; Repr-Digest carries the SHA-256")),
     );
+    components_motion(&mut schemas);
+    paths.add_path_operation(
+        "/api/v1/motions",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("motions")
+            .operation_id(Some("list_motions"))
+            .summary(Some("List motions (made by import jobs from mocap assets); filter `take`, `q`, `cursor`, `limit`".to_owned()))
+            .response(
+                "200",
+                ResponseBuilder::new()
+                    .description("One page of motions")
+                    .content("application/json", json_ref("MotionPage"))
+                    .build(),
+            ),
+    );
+    paths.add_path_operation(
+        "/api/v1/motions/{id}",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("motions")
+            .operation_id(Some("get_motion"))
+            .summary(Some(
+                "The motion's record; or, with a suffix `.json`, `.bvh`, `.trc`, `.mcap` on the id \
+                 (or an Accept of application/vnd.orchesis.motion+json, application/x-bvh, text/x-trc, \
+                 application/x-mcap), the motion streamed in that format"
+                    .to_owned(),
+            ))
+            .parameter(id_param("motion, optionally followed by .json, .bvh, .trc or .mcap"))
+            .response(
+                "200",
+                ResponseBuilder::new()
+                    .description("The record, or the export")
+                    .content("application/json", json_ref("MotionRecord"))
+                    .content("application/vnd.orchesis.motion+json", ContentBuilder::new().build())
+                    .content("application/x-bvh", ContentBuilder::new().build())
+                    .content("text/x-trc", ContentBuilder::new().build())
+                    .content("application/x-mcap", ContentBuilder::new().build())
+                    .build(),
+            )
+            .response("400", problem_response("Not a motion id, or an unknown format suffix"))
+            .response("404", problem_response("No such motion"))
+            .response("406", problem_response("The motion cannot be written in that format (e.g. marker positions as BVH)")),
+    );
+    paths.add_path_operation(
+        "/api/v1/motions/{id}",
+        vec![HttpMethod::Delete],
+        OperationBuilder::new()
+            .tag("motions")
+            .operation_id(Some("delete_motion"))
+            .summary(Some("Delete a motion's record (scope admin)".to_owned()))
+            .parameter(id_param("motion"))
+            .response("204", empty("Deleted")),
+    );
     paths.add_path_operation(
         "/api/v1/jobs",
         vec![HttpMethod::Post],
@@ -365,7 +447,9 @@ fn build() -> OpenApi {
         OperationBuilder::new()
             .tag("jobs")
             .operation_id(Some("list_jobs"))
-            .summary(Some("List jobs; `state`, `cursor`, `limit`".to_owned()))
+            .summary(Some(
+                "List jobs; filters `state`, `kind`, `take`; `cursor`, `limit`".to_owned(),
+            ))
             .response("200", empty("Jobs in creation order")),
     );
     for (path, id, what) in [

@@ -79,6 +79,22 @@ async fn every_route_checks_its_scope() {
             format!("/api/v1/assets/{missing}/content"),
             Need::Read,
         ),
+        (Method::GET, "/api/v1/motions".to_owned(), Need::Read),
+        (
+            Method::GET,
+            format!("/api/v1/motions/{missing}"),
+            Need::Read,
+        ),
+        (
+            Method::GET,
+            format!("/api/v1/motions/{missing}.bvh"),
+            Need::Read,
+        ),
+        (
+            Method::DELETE,
+            format!("/api/v1/motions/{missing}"),
+            Need::Admin,
+        ),
     ]);
 
     let read = server.token(&["read"]).await;
