@@ -115,6 +115,17 @@ pub async fn cancel(
     Ok(Json(state.store.cancel_job(&actor.id, id).await?))
 }
 
+/// `POST /api/v1/jobs/{id}/retry`: a failed, dead or cancelled job runs again.
+pub async fn retry(
+    State(state): State<AppState>,
+    Upload(actor): Upload,
+    ApiPath(id): ApiPath<Uuid>,
+) -> ApiResult<Json<Job>> {
+    let job = state.store.retry_job(&actor.id, id).await?;
+    state.job_wake.notify_one();
+    Ok(Json(job))
+}
+
 pub async fn result(
     State(state): State<AppState>,
     _: Read,

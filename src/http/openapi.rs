@@ -493,6 +493,23 @@ fn build() -> OpenApi {
             .response("409", problem_response("Already finished")),
     );
     paths.add_path_operation(
+        "/api/v1/jobs/{id}/retry",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("jobs")
+            .operation_id(Some("retry_job"))
+            .summary(Some(
+                "Run a failed, dead or cancelled job again, with fresh attempts (scope upload)"
+                    .to_owned(),
+            ))
+            .parameter(id_param("job"))
+            .response("200", empty("Queued again"))
+            .response(
+                "409",
+                problem_response("The job is queued, running or succeeded"),
+            ),
+    );
+    paths.add_path_operation(
         "/api/v1/tokens",
         vec![HttpMethod::Get, HttpMethod::Post],
         OperationBuilder::new()

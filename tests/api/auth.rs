@@ -79,6 +79,29 @@ async fn every_route_checks_its_scope() {
             format!("/api/v1/assets/{missing}/content"),
             Need::Read,
         ),
+        (Method::GET, "/api/v1/jobs".to_owned(), Need::Read),
+        (Method::POST, "/api/v1/jobs".to_owned(), Need::Upload),
+        (Method::GET, format!("/api/v1/jobs/{missing}"), Need::Read),
+        (
+            Method::GET,
+            format!("/api/v1/jobs/{missing}/result"),
+            Need::Read,
+        ),
+        (
+            Method::GET,
+            format!("/api/v1/jobs/{missing}/events"),
+            Need::Read,
+        ),
+        (
+            Method::POST,
+            format!("/api/v1/jobs/{missing}/cancel"),
+            Need::Upload,
+        ),
+        (
+            Method::POST,
+            format!("/api/v1/jobs/{missing}/retry"),
+            Need::Upload,
+        ),
         (Method::GET, "/api/v1/motions".to_owned(), Need::Read),
         (
             Method::GET,

@@ -7,6 +7,7 @@ mod bad_input;
 mod cli;
 mod crash;
 mod interop;
+mod job_retry;
 mod jobs;
 mod motions;
 mod resources;

@@ -520,6 +520,37 @@ impl Store {
         Ok(job)
     }
 
+    /// Puts a job that ended without success (`failed`, `dead`, `cancelled`) back in the queue
+    /// with a fresh set of attempts; its last error stays visible until the next attempt ends.
+    /// A job that is queued, running or succeeded is a conflict.
+    pub async fn retry_job(&self, actor: &str, id: Uuid) -> Result<Job, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET state = 'queued', attempts = 0, run_after_ms = $1, lease_owner = NULL, \
+             lease_expires_ms = NULL, finished_ms = NULL, updated_ms = $2 \
+             WHERE id = $3 AND state IN ('failed', 'dead', 'cancelled')",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id.to_string())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if n == 1 {
+            Self::audit(&mut tx, actor, "retry", "job", &id.to_string()).await?;
+        }
+        tx.commit().await?;
+        let job = self.get_job(id).await?;
+        if n == 0 {
+            return Err(StoreError::Conflict(format!(
+                "job {id} is {}; only failed, dead or cancelled jobs can be retried",
+                job.state
+            )));
+        }
+        Ok(job)
+    }
+
     /// The result stored under `key`, if any.
     pub async fn job_result(&self, key: &str) -> Result<Option<serde_json::Value>, StoreError> {
         let data: Option<String> =
