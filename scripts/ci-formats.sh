@@ -24,7 +24,7 @@ fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check mcap jsonschema bvhio
 
 "$venv/bin/python" - "$out" "$frames" <<'PY'
-import json, math, sys
+import base64, json, math, sys
 from pathlib import Path
 
 import bvhio
@@ -38,7 +38,9 @@ failures = []
 expected = {"/skeleton/transforms": "foxglove.FrameTransforms", "/skeleton/scene": "foxglove.SceneUpdate",
             "/cameras/transforms": "foxglove.FrameTransforms",
             "/cameras/front/calibration": "foxglove.CameraCalibration",
-            "/cameras/side/calibration": "foxglove.CameraCalibration"}
+            "/cameras/side/calibration": "foxglove.CameraCalibration",
+            "/cameras/front/image": "foxglove.CompressedImage",
+            "/cameras/side/image": "foxglove.CompressedImage"}
 per_frame = {"/skeleton/transforms", "/skeleton/scene"}
 with open(out / "take.mcap", "rb") as f:
     reader = make_reader(f)
@@ -60,13 +62,17 @@ with open(out / "take.mcap", "rb") as f:
         errors = list(validators[schema.id].iter_errors(json.loads(message.data)))
         if errors:
             failures.append(f"{channel.topic} message {n}: {errors[0].message}")
+        if schema.name == "foxglove.CompressedImage":
+            img = json.loads(message.data)
+            if img["format"] != "png" or not base64.b64decode(img["data"]).startswith(b"\x89PNG\r\n\x1a\n"):
+                failures.append(f"{channel.topic} message {n}: not a PNG")
         if message.log_time < last_time:
             failures.append(f"log time goes backwards at message {n}")
         last_time = message.log_time
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
         n += 1
     for topic in expected:
-        want = frames if topic in per_frame else 1
+        want = frames if topic in per_frame else (len(range(0, frames, 4)) if topic.endswith("/image") else 1)
         if counts.get(topic) != want:
             failures.append(f"{topic}: {counts.get(topic)} messages, expected {want}")
     if summary is not None and summary.statistics is not None and summary.statistics.message_count != n:

@@ -289,3 +289,18 @@ pub fn camera_calibration_schema() -> Value {
         }
     })
 }
+
+/// The JSON Schema of `foxglove.CompressedImage` (bytes are base64 in the JSON encoding).
+pub fn compressed_image_schema() -> Value {
+    json!({
+        "title": "foxglove.CompressedImage",
+        "description": "A compressed image",
+        "type": "object",
+        "properties": {
+            "timestamp": time("Timestamp of image"),
+            "frame_id": { "type": "string", "description": "Frame of reference for the image. The origin of the frame is the optical center of the camera. +x points to the right in the image, +y points down, and +z points into the plane of the image." },
+            "data": { "type": "string", "contentEncoding": "base64", "description": "Compressed image data" },
+            "format": { "type": "string", "description": "Image format\n\nSupported values: `jpeg`, `png`, `webp`, `avif`" }
+        }
+    })
+}

@@ -1,8 +1,10 @@
 //! MCAP export with Foxglove's JSON schemas: one `foxglove.FrameTransforms` message per frame holding
 //! every joint (parent frame → joint frame, metres, the Orchesis world as frame `world`), one
 //! `foxglove.SceneUpdate` per frame drawing the skeleton as spheres and a line list in `world`, and a
-//! `take` metadata record. Chunks are zstd-compressed with message indexes and a summary, so viewers can
-//! seek; messages are written frame by frame (the mcap writer holds one chunk at a time).
+//! `take` metadata record; where they exist, camera calibrations, `foxglove.CompressedImage` frames per
+//! camera (interleaved in time order) and the Laban score on a JSON channel. Chunks are zstd-compressed
+//! with message indexes and a summary, so viewers can seek; messages are written frame by frame (the
+//! mcap writer holds one chunk at a time), and images are pulled from an iterator as their time comes.
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -24,6 +26,21 @@ pub const TOPIC_SCENE: &str = "/skeleton/scene";
 pub const TOPIC_CAMERAS: &str = "/cameras/transforms";
 /// The fixed frame.
 pub const WORLD_FRAME: &str = "world";
+/// Topic of the Laban score, written once when there is one.
+pub const TOPIC_SCORE: &str = "/laban/score";
+
+/// One compressed camera image to interleave with the motion.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ImageFrame {
+    /// Camera name: the image goes to `/cameras/<name>/image` in frame `camera/<name>`.
+    pub camera: String,
+    /// Log time, nanoseconds (same clock as [`McapOptions::start_time_nanos`]).
+    pub t_ns: u64,
+    /// `jpeg`, `png`, `webp` or `avif`.
+    pub format: String,
+    /// The encoded image.
+    pub data: Vec<u8>,
+}
 
 /// Export options.
 #[derive(Debug, Clone)]
@@ -45,6 +62,8 @@ pub struct McapOptions {
     /// `/cameras/<name>/calibration` and a `world` → `camera/<name>` transform on [`TOPIC_CAMERAS`].
     /// Their extrinsics must be in the Orchesis world (Z up, metres).
     pub cameras: Vec<Camera>,
+    /// The take's Laban score (the Orchesis score JSON), written once on [`TOPIC_SCORE`].
+    pub score: Option<serde_json::Value>,
 }
 
 impl Default for McapOptions {
@@ -57,6 +76,7 @@ impl Default for McapOptions {
             joint_diameter_m: 0.04,
             compression_threads: 0,
             cameras: Vec::new(),
+            score: None,
         }
     }
 }
@@ -179,6 +199,97 @@ fn write_cameras<W: Write + Seek>(
 /// formatting dominates the export; the read-back tests and the CI validator check them against the
 /// schemas.
 pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<McapStats> {
+    write_with_images(w, m, opts, std::iter::empty())
+}
+
+/// Writes the camera images not later than `until_ns` (all with `None`), creating each camera's
+/// image channel on first use. Images must come in non-decreasing time order.
+struct ImageWriter<I: Iterator<Item = Result<ImageFrame>>> {
+    images: std::iter::Peekable<I>,
+    schema: Option<u16>,
+    channels: BTreeMap<String, (u16, u32)>,
+    last_ns: u64,
+    text: String,
+}
+
+impl<I: Iterator<Item = Result<ImageFrame>>> ImageWriter<I> {
+    fn drain<W: Write + Seek>(
+        &mut self,
+        out: &mut mcap::Writer<W>,
+        until_ns: Option<u64>,
+        stats: &mut McapStats,
+    ) -> Result<()> {
+        use base64::Engine as _;
+        loop {
+            let due = match self.images.peek() {
+                None => return Ok(()),
+                Some(Err(_)) => true,
+                Some(Ok(img)) => until_ns.is_none_or(|t| img.t_ns <= t),
+            };
+            if !due {
+                return Ok(());
+            }
+            let img = self.images.next().expect("peeked")?;
+            if img.t_ns < self.last_ns {
+                return Err(crate::Error::Unsupported {
+                    format: "MCAP",
+                    reason: format!(
+                        "camera images must come in time order; {} ns follows {} ns",
+                        img.t_ns, self.last_ns
+                    ),
+                });
+            }
+            self.last_ns = img.t_ns;
+            let schema = match self.schema {
+                Some(s) => s,
+                None => {
+                    let bytes = serde_json::to_vec(&crate::foxglove::compressed_image_schema())?;
+                    let s = out.add_schema("foxglove.CompressedImage", "jsonschema", &bytes)?;
+                    self.schema = Some(s);
+                    s
+                }
+            };
+            let (channel, sequence) = match self.channels.get_mut(&img.camera) {
+                Some(entry) => {
+                    entry.1 = entry.1.wrapping_add(1);
+                    *entry
+                }
+                None => {
+                    let topic = format!("/cameras/{}/image", img.camera);
+                    let id = out.add_channel(schema, &topic, "json", &BTreeMap::new())?;
+                    self.channels.insert(img.camera.clone(), (id, 0));
+                    (id, 0)
+                }
+            };
+            self.text.clear();
+            base64::engine::general_purpose::STANDARD.encode_string(&img.data, &mut self.text);
+            let msg = serde_json::json!({
+                "timestamp": { "sec": img.t_ns / 1_000_000_000, "nsec": img.t_ns % 1_000_000_000 },
+                "frame_id": format!("camera/{}", img.camera),
+                "data": self.text,
+                "format": img.format,
+            });
+            let bytes = serde_json::to_vec(&msg)?;
+            let header = MessageHeader {
+                channel_id: channel,
+                sequence,
+                log_time: img.t_ns,
+                publish_time: img.t_ns,
+            };
+            out.write_to_known_channel(&header, &bytes)?;
+            stats.messages += 1;
+            stats.payload_bytes += bytes.len() as u64;
+        }
+    }
+}
+
+/// Writes `m` as MCAP with camera images interleaved by time; `images` must yield them in
+/// non-decreasing time order (an image read error stops the export with that error).
+pub fn write_with_images<W, I>(w: W, m: &Motion, opts: &McapOptions, images: I) -> Result<McapStats>
+where
+    W: Write + Seek,
+    I: IntoIterator<Item = Result<ImageFrame>>,
+{
     let mut out = WriteOptions::new()
         .compression(Some(Compression::Zstd))
         .compression_level(opts.zstd_level)
@@ -246,6 +357,36 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
         payload_bytes: 0,
     };
     stats.messages += write_cameras(&mut out, &opts.cameras, opts.start_time_nanos)?;
+    if let Some(score) = &opts.score {
+        let schema = serde_json::json!({
+            "title": "orchesis.LabanScore",
+            "description": "The Orchesis Labanotation score of the take (see docs)",
+            "type": "object"
+        });
+        let schema = out.add_schema(
+            "orchesis.LabanScore",
+            "jsonschema",
+            &serde_json::to_vec(&schema)?,
+        )?;
+        let channel = out.add_channel(schema, TOPIC_SCORE, "json", &BTreeMap::new())?;
+        let bytes = serde_json::to_vec(score)?;
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: opts.start_time_nanos,
+            publish_time: opts.start_time_nanos,
+        };
+        out.write_to_known_channel(&header, &bytes)?;
+        stats.messages += 1;
+        stats.payload_bytes += bytes.len() as u64;
+    }
+    let mut images = ImageWriter {
+        images: images.into_iter().peekable(),
+        schema: None,
+        channels: BTreeMap::new(),
+        last_ns: 0,
+        text: String::new(),
+    };
     let mut sequence = 0u32;
     for f in 0..m.frame_count() {
         let t_ns = frame_time_nanos(opts.start_time_nanos, f, m.fps);
@@ -254,6 +395,7 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
             t_ns / 1_000_000_000,
             t_ns % 1_000_000_000
         );
+        images.drain(&mut out, Some(t_ns), &mut stats)?;
         let locals = m.world_local_transforms(f)?;
         // For channel data the world positions are the composed local transforms (one FK pass
         // instead of two); position data carries them directly.
@@ -371,6 +513,7 @@ pub fn write<W: Write + Seek>(w: W, m: &Motion, opts: &McapOptions) -> Result<Mc
         stats.messages += 2;
         sequence = sequence.wrapping_add(1);
     }
+    images.drain(&mut out, None, &mut stats)?;
     out.finish()?;
     Ok(stats)
 }

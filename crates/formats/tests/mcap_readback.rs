@@ -221,3 +221,80 @@ fn cameras_are_written_once_with_calibration_and_pose() {
         (opts.cameras[1].camera_from_world * (-c) - opts.cameras[1].translation_m).norm() < 1e-12
     );
 }
+
+/// Camera images interleave with the motion in time order on one channel per camera, their
+/// bytes survive the JSON (base64) encoding, the score gets its own channel, and images out of
+/// time order are refused.
+#[test]
+fn images_and_score_interleave_in_time_order() {
+    use base64::Engine as _;
+    use formats::mcap_export::{ImageFrame, TOPIC_SCORE};
+    let frames = 40;
+    let m = formats::synth::humanoid_take(frames, 100.0);
+    let image = |camera: &str, f: usize| ImageFrame {
+        camera: camera.into(),
+        t_ns: mcap_export::frame_time_nanos(0, f, 100.0) + 1,
+        format: "jpeg".into(),
+        data: vec![0xff, 0xd8, f as u8, 0xff, 0xd9],
+    };
+    // Images land between motion frames (1 ns after), and past the last frame.
+    let images: Vec<_> = (0..frames + 5)
+        .step_by(5)
+        .flat_map(|f| [image("a", f), image("b", f)])
+        .collect();
+    let opts = McapOptions {
+        score: Some(serde_json::json!({ "format": "orchesis.score", "symbols": [] })),
+        ..Default::default()
+    };
+    let mut file = Cursor::new(Vec::new());
+    let stats =
+        mcap_export::write_with_images(&mut file, &m, &opts, images.iter().cloned().map(Ok))
+            .unwrap();
+    let bytes = file.into_inner();
+    assert_eq!(stats.messages, 2 * frames as u64 + images.len() as u64 + 1);
+    let mut last = 0;
+    let mut seen = std::collections::BTreeMap::<String, Vec<Vec<u8>>>::new();
+    for msg in mcap::MessageStream::new(&bytes).unwrap() {
+        let msg = msg.unwrap();
+        assert!(msg.log_time >= last, "time order");
+        last = msg.log_time;
+        let topic = msg.channel.topic.clone();
+        if topic.ends_with("/image") {
+            assert_eq!(
+                msg.channel.schema.as_ref().unwrap().name,
+                "foxglove.CompressedImage"
+            );
+            let v: Value = serde_json::from_slice(&msg.data).unwrap();
+            assert_eq!(v["format"], "jpeg");
+            assert_eq!(
+                v["frame_id"],
+                format!(
+                    "camera/{}",
+                    &topic["/cameras/".len()..topic.len() - "/image".len()]
+                )
+            );
+            let data = base64::engine::general_purpose::STANDARD
+                .decode(v["data"].as_str().unwrap())
+                .unwrap();
+            seen.entry(topic).or_default().push(data);
+        } else if topic == TOPIC_SCORE {
+            let v: Value = serde_json::from_slice(&msg.data).unwrap();
+            assert_eq!(v["format"], "orchesis.score");
+            seen.entry(topic).or_default().push(Vec::new());
+        }
+    }
+    assert_eq!(seen[TOPIC_SCORE].len(), 1);
+    let a: Vec<Vec<u8>> = images
+        .iter()
+        .filter(|i| i.camera == "a")
+        .map(|i| i.data.clone())
+        .collect();
+    assert_eq!(seen["/cameras/a/image"], a);
+    assert_eq!(seen["/cameras/b/image"].len(), a.len());
+
+    let backwards = vec![Ok(image("a", 10)), Ok(image("a", 5))];
+    let e = mcap_export::write_with_images(Cursor::new(Vec::new()), &m, &opts, backwards)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("time order"), "{e}");
+}
