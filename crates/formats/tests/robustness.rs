@@ -59,8 +59,12 @@ fn all_readers(bytes: &[u8]) -> usize {
     ok += usize::from(calibration::read_pose2sim_toml(bytes).is_ok());
     ok += usize::from(calibration::read_opencv_json(bytes, "c").is_ok());
     ok += usize::from(calibration::read_opencv_yaml(bytes, "c").is_ok());
+    ok += usize::from(calibration::read_qualisys_qca(bytes).is_ok());
+    ok += usize::from(formats::MocapFormat::sniff(bytes).is_some());
     ok
 }
+
+const QCA: &str = r#"<calibration><cameras><camera serial="1"><fov_video left="0" top="0" right="639" bottom="479"/><transform x="0" y="-3000" z="1000" r11="1" r12="0" r13="0" r21="0" r22="0" r23="1" r31="0" r32="-1" r33="0"/><intrinsic focalLengthU="32000" focalLengthV="32000" centerPointU="20480" centerPointV="15360" radialDistortion1="0" radialDistortion2="0" tangentalDistortion1="0" tangentalDistortion2="0"/></camera></cameras></calibration>"#;
 
 fn expect_err<T: std::fmt::Debug, E: std::fmt::Display>(name: &str, r: Result<T, E>, needle: &str) {
     match r {
@@ -77,6 +81,12 @@ fn expect_err<T: std::fmt::Debug, E: std::fmt::Display>(name: &str, r: Result<T,
 
 #[test]
 fn valid_fixtures_are_valid() {
+    assert_eq!(
+        calibration::read_qualisys_qca(QCA.as_bytes())
+            .unwrap()
+            .len(),
+        1
+    );
     assert!(bvh::read(BVH.as_bytes()).is_ok());
     assert!(trc::read(TRC.as_bytes()).is_ok());
     assert!(c3d::read(c3d_file().as_slice()).is_ok());
@@ -399,6 +409,11 @@ proptest! {
     #[test]
     fn fuzz_mutated_opencv_yaml(bytes in mutate(OPENCV_YAML.as_bytes().to_vec())) {
         let _ = calibration::read_opencv_yaml(bytes.as_slice(), "c");
+    }
+
+    #[test]
+    fn fuzz_mutated_qca(bytes in mutate(QCA.as_bytes().to_vec())) {
+        let _ = calibration::read_qualisys_qca(bytes.as_slice());
     }
 
     #[test]
