@@ -12,7 +12,7 @@ use motion::MotionData;
 use serde::Deserialize;
 use store::StoreError;
 use store::jobs::Job;
-use store::model::{AssetData, MotionInfo};
+use store::model::{AssetData, AssetKind, CameraData, DistortionModel, MotionInfo, RigidPose};
 use tokio::io::AsyncReadExt;
 use uuid::Uuid;
 
@@ -53,6 +53,9 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         rt.block_on(env.store.get(p.asset)).map_err(store_error)?;
     let digest = Sha256Digest::from_hex(&asset.data.sha256)
         .map_err(|e| JobError::Permanent(format!("asset {} has a bad hash: {e}", asset.id)))?;
+    if asset.data.kind == AssetKind::Calibration {
+        return calibration(job, env, blobs, &asset, &digest);
+    }
     ctx.report(0, 3, "reading");
 
     // Read through a bridge from the async blob reader, so that large files stream.
@@ -162,4 +165,97 @@ async fn read_up_to(
         filled += n;
     }
     Ok(filled)
+}
+
+/// Calibration files are small: larger ones are not calibrations.
+const MAX_CALIBRATION_BYTES: u64 = 16 << 20;
+
+/// Imports a calibration asset into the take's cameras (by name; a camera the take already has
+/// gets the new calibration).
+fn calibration(
+    job: &Job,
+    env: &JobEnv,
+    blobs: &blob::BlobStore,
+    asset: &store::Record<AssetData>,
+    digest: &Sha256Digest,
+) -> Result<serde_json::Value, JobError> {
+    let rt = &env.runtime;
+    let name = asset
+        .data
+        .original_name
+        .as_deref()
+        .unwrap_or(&asset.data.name);
+    let (mut reader, len) = rt
+        .block_on(blobs.open(digest))
+        .map_err(|e| JobError::Retryable(format!("opening the asset's blob: {e}")))?;
+    if len > MAX_CALIBRATION_BYTES {
+        return Err(JobError::Permanent(format!(
+            "{}: {len} bytes is too large for a calibration file (at most {MAX_CALIBRATION_BYTES})",
+            asset.data.name
+        )));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    rt.block_on(reader.read_to_end(&mut bytes))
+        .map_err(|e| JobError::Retryable(format!("reading the asset's blob: {e}")))?;
+    let cams = formats::calibration::read_any(&bytes[..], name)
+        .or_else(|_| formats::calibration::read_any(&bytes[..], &asset.data.name))
+        .map_err(|e| JobError::Permanent(format!("{}: {e}", asset.data.name)))?;
+    let records: Vec<CameraData> = cams
+        .iter()
+        .map(|c| camera_data(asset.data.take_id, c))
+        .collect::<Result<_, _>>()
+        .map_err(|e| JobError::Permanent(format!("{}: {e}", asset.data.name)))?;
+    let stored = rt
+        .block_on(env.store.put_cameras(&format!("job:{}", job.id), records))
+        .map_err(store_error)?;
+    Ok(serde_json::json!({
+        "cameras": stored.iter().map(|r| serde_json::json!({ "id": r.id, "name": r.data.name })).collect::<Vec<_>>(),
+    }))
+}
+
+/// Maps a calibration file's camera onto the take's camera model (world→camera extrinsics become
+/// the camera's pose in the world; OpenCV distortion becomes Brown–Conrady's five coefficients).
+fn camera_data(take_id: Uuid, c: &formats::calibration::Camera) -> Result<CameraData, String> {
+    if c.fisheye {
+        return Err(format!(
+            "camera `{}` uses the fisheye model, which the camera model does not hold yet",
+            c.name
+        ));
+    }
+    let mut d = c.distortion.clone();
+    if d.len() > 5 {
+        if d[5..].iter().any(|v| *v != 0.0) {
+            return Err(format!(
+                "camera `{}` has {} distortion coefficients; the camera model holds Brown–Conrady's 5",
+                c.name,
+                d.len()
+            ));
+        }
+        d.truncate(5);
+    }
+    d.resize(5, 0.0);
+    let (distortion_model, distortion) = if d.iter().all(|v| *v == 0.0) {
+        (DistortionModel::None, Vec::new())
+    } else {
+        (DistortionModel::BrownConrady, d)
+    };
+    let world_from_camera = c.camera_from_world.inverse();
+    let m = world_from_camera.matrix();
+    let centre = c.centre_world();
+    if c.size[0] == 0 || c.size[1] == 0 {
+        return Err(format!("camera `{}` has no image size", c.name));
+    }
+    Ok(CameraData {
+        take_id,
+        name: c.name.clone(),
+        width: c.size[0],
+        height: c.size[1],
+        intrinsics: std::array::from_fn(|i| c.k[(i / 3, i % 3)]),
+        distortion_model,
+        distortion,
+        world_from_camera: RigidPose {
+            rotation: std::array::from_fn(|i| m[(i / 3, i % 3)]),
+            translation: [centre.x, centre.y, centre.z],
+        },
+    })
 }

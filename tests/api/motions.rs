@@ -296,3 +296,81 @@ async fn bad_mocap_fails_its_import_and_bad_requests_get_4xx() {
     }
     server.stop().await;
 }
+
+const CALIBRATION: &str = "[cam_01]\nname = \"front\"\nsize = [1920.0, 1080.0]\nmatrix = [[1400.0, 0.0, 960.0], [0.0, 1400.0, 540.0], [0.0, 0.0, 1.0]]\ndistortions = [-0.05, 0.01, 0.0, 0.0]\nrotation = [0.0, 0.0, 0.0]\ntranslation = [0.0, 1.0, 5.0]\n\n[cam_02]\nname = \"side\"\nsize = [1280.0, 720.0]\nmatrix = [[900.0, 0.0, 640.0], [0.0, 900.0, 360.0], [0.0, 0.0, 1.0]]\ndistortions = [0.0, 0.0, 0.0, 0.0]\nrotation = [0.0, 1.5707963267948966, 0.0]\ntranslation = [0.0, 0.0, 4.0]\n";
+
+/// A calibration asset becomes the take's cameras; a later calibration updates them in place.
+#[tokio::test]
+async fn calibration_upload_creates_and_updates_cameras() {
+    let server = TestServer::start().await;
+    let take = server.take().await;
+    let asset = put(
+        &server,
+        &take,
+        "calib.toml",
+        "calibration",
+        CALIBRATION.into(),
+    )
+    .await;
+    let job = import_job(&server, asset["id"].as_str().unwrap()).await;
+    assert_eq!(job["state"], "succeeded", "{job}");
+    let (_, page) = server
+        .get_json(&format!("/api/v1/cameras?take={take}"), &server.admin)
+        .await;
+    let cams = page["items"].as_array().unwrap();
+    assert_eq!(cams.len(), 2, "{page}");
+    let front = cams.iter().find(|c| c["name"] == "front").unwrap();
+    assert_eq!(front["width"], 1920);
+    assert_eq!(front["intrinsics"][0], 1400.0);
+    assert_eq!(front["distortion_model"], "brown_conrady");
+    assert_eq!(front["distortion"], json!([-0.05, 0.01, 0.0, 0.0, 0.0]));
+    // World→camera t = (0, 1, 5) with no rotation: the camera sits at −t in the world.
+    assert_eq!(
+        front["world_from_camera"]["translation"],
+        json!([-0.0, -1.0, -5.0])
+    );
+    let side = cams.iter().find(|c| c["name"] == "side").unwrap();
+    assert_eq!(side["distortion_model"], "none");
+
+    // A second calibration of the same cameras replaces their values, keeping their ids.
+    let moved = CALIBRATION.replace(
+        "translation = [0.0, 1.0, 5.0]",
+        "translation = [0.0, 1.0, 6.0]",
+    );
+    let again = put(
+        &server,
+        &take,
+        "calib-2.toml",
+        "calibration",
+        moved.into_bytes(),
+    )
+    .await;
+    let job = import_job(&server, again["id"].as_str().unwrap()).await;
+    assert_eq!(job["state"], "succeeded", "{job}");
+    let (_, page) = server
+        .get_json(&format!("/api/v1/cameras?take={take}"), &server.admin)
+        .await;
+    let cams2 = page["items"].as_array().unwrap();
+    assert_eq!(cams2.len(), 2);
+    let front2 = cams2.iter().find(|c| c["name"] == "front").unwrap();
+    assert_eq!(front2["id"], front["id"]);
+    assert_eq!(front2["world_from_camera"]["translation"][2], -6.0);
+    assert_eq!(front2["version"], 2);
+
+    // A calibration that does not parse fails its import, naming the file.
+    let bad = put(
+        &server,
+        &take,
+        "broken.toml",
+        "calibration",
+        b"[cam_01]\nmatrix = 3\n".to_vec(),
+    )
+    .await;
+    let job = import_job(&server, bad["id"].as_str().unwrap()).await;
+    assert_eq!(job["state"], "failed", "{job}");
+    assert!(
+        job["last_error"].as_str().unwrap().contains("broken.toml"),
+        "{job}"
+    );
+    server.stop().await;
+}

@@ -330,6 +330,44 @@ fn camera_from_opencv(v: &serde_json::Value, name: &str, f: &'static str) -> Res
     })
 }
 
+/// Reads a calibration file in any supported format, chosen by `file_name`'s extension
+/// (`.toml` Pose2Sim, `.qca`/`.qca.txt`/`.xml` Qualisys, `.json`/`.yml`/`.yaml` OpenCV) or else by
+/// its first bytes. A single-camera OpenCV file names its camera after the file's stem.
+pub fn read_any<R: Read>(mut r: R, file_name: &str) -> Result<Vec<Camera>> {
+    let mut bytes = Vec::new();
+    (&mut r).take(16 << 20).read_to_end(&mut bytes)?;
+    let lower = file_name.to_ascii_lowercase();
+    let stem = file_name
+        .split('.')
+        .next()
+        .filter(|s| !s.is_empty())
+        .unwrap_or("camera");
+    let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&bytes);
+    let head = text.trim_ascii_start();
+    if lower.ends_with(".toml") {
+        read_pose2sim_toml(text)
+    } else if lower.ends_with(".qca") || lower.ends_with(".qca.txt") || lower.ends_with(".xml") {
+        read_qualisys_qca(text)
+    } else if lower.ends_with(".json") {
+        read_opencv_json(text, stem).map(|c| vec![c])
+    } else if lower.ends_with(".yml") || lower.ends_with(".yaml") {
+        read_opencv_yaml(text, stem).map(|c| vec![c])
+    } else if head.starts_with(b"<") {
+        read_qualisys_qca(text)
+    } else if head.starts_with(b"%YAML") {
+        read_opencv_yaml(text, stem).map(|c| vec![c])
+    } else if head.starts_with(b"{") {
+        read_opencv_json(text, stem).map(|c| vec![c])
+    } else if head.starts_with(b"[") {
+        read_pose2sim_toml(text)
+    } else {
+        Err(Error::UnknownFormat(format!(
+            "`{file_name}` is not a calibration Orchesis reads (Pose2Sim TOML, OpenCV JSON or YAML, \
+             Qualisys .qca) by its name or first bytes"
+        )))
+    }
+}
+
 /// Reads a Qualisys QTM calibration (`.qca`, `.qca.txt`): XML with `calibration/cameras/camera`
 /// elements, each holding `fov_video`, `intrinsic` and `transform`. Only cameras with a `transform`
 /// and an `intrinsic` element are returned, in file order, named by their `serial`.
@@ -588,6 +626,21 @@ mod tests {
                 .is_none(),
             "behind the camera"
         );
+    }
+
+    #[test]
+    fn read_any_picks_the_reader_by_name_or_content() {
+        assert_eq!(read_any(TOML.as_bytes(), "calib.toml").unwrap().len(), 2);
+        assert_eq!(read_any(TOML.as_bytes(), "calib").unwrap().len(), 2);
+        assert_eq!(
+            read_any(QCA.as_bytes(), "x.qca.txt").unwrap()[0].name,
+            "12345"
+        );
+        assert_eq!(read_any(QCA.as_bytes(), "noext").unwrap().len(), 1);
+        let e = read_any("hello".as_bytes(), "notes.txt")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("notes.txt"), "{e}");
     }
 
     #[test]

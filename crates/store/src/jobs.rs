@@ -219,8 +219,9 @@ pub const BACKOFF_MAX_MS: i64 = 10 * 60_000;
 /// Version of the mocap import; part of its result key, so a new version imports again.
 pub const IMPORT_ALGORITHM_VERSION: u32 = 1;
 
-/// The `import` job that turns mocap asset `asset` (content `sha256`) into a motion. Uploads
-/// enqueue it in the transaction that creates the asset, so no mocap asset is left unimported.
+/// The `import` job that turns asset `asset` (content `sha256`) into what it holds: a mocap
+/// file into a motion, a calibration into the take's cameras. Uploads enqueue it in the
+/// transaction that creates the asset, so no such asset is left unimported.
 pub fn import_job(asset: Uuid, take: Uuid, sha256: &str) -> NewJob {
     let mut job = NewJob::new(JobKind::Import, serde_json::json!({ "asset": asset }));
     job.inputs = vec![sha256.to_owned()];

@@ -74,3 +74,47 @@ impl Store {
         }
     }
 }
+
+impl Store {
+    /// Creates or replaces cameras of a take by name, in one transaction (a calibration import:
+    /// a camera the take already has under that name gets the new calibration, keeping its id).
+    pub async fn put_cameras(
+        &self,
+        actor: &str,
+        cameras: Vec<crate::model::CameraData>,
+    ) -> Result<Vec<Record<crate::model::CameraData>>, StoreError> {
+        use crate::entity::Entity as _;
+        let mut problems = Vec::new();
+        for (i, c) in cameras.iter().enumerate() {
+            problems.extend(c.validate().into_iter().map(|mut p| {
+                p.path = format!("/cameras/{i}{}", p.path);
+                p
+            }));
+        }
+        if !problems.is_empty() {
+            return Err(StoreError::Invalid(problems));
+        }
+        let mut tx = self.begin_write().await?;
+        let mut out = Vec::with_capacity(cameras.len());
+        for c in cameras {
+            let existing: Option<String> =
+                sqlx::query_scalar("SELECT id FROM cameras WHERE take_id = $1 AND name = $2")
+                    .bind(c.take_id.to_string())
+                    .bind(&c.name)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+            out.push(match existing {
+                None => Self::insert_tx(&mut tx, actor, c).await?,
+                Some(id) => {
+                    let id = Uuid::parse_str(&id).map_err(|e| StoreError::Corrupt {
+                        table: "cameras",
+                        detail: e.to_string(),
+                    })?;
+                    Self::replace_tx(&mut tx, actor, id, c).await?
+                }
+            });
+        }
+        tx.commit().await?;
+        Ok(out)
+    }
+}

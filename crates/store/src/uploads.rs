@@ -328,13 +328,13 @@ impl Store {
     }
 
     /// Enqueues what a new asset needs, in the transaction that creates it: a mocap asset is
-    /// imported into a motion.
+    /// imported into a motion, a calibration into the take's cameras.
     async fn enqueue_follow_up(
         tx: &mut sqlx::Transaction<'static, sqlx::Any>,
         actor: &str,
         asset: &Record<AssetData>,
     ) -> Result<(), StoreError> {
-        if asset.data.kind == AssetKind::Mocap {
+        if matches!(asset.data.kind, AssetKind::Mocap | AssetKind::Calibration) {
             Self::enqueue_tx(
                 tx,
                 actor,
