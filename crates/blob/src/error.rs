@@ -9,7 +9,8 @@ use crate::{Sha256Digest, UploadId};
 ///
 /// Suggested HTTP mapping: `NotFound`/`UploadNotFound` → 404, `DigestMismatch` → 400 (or 460 for
 /// tus checksum), `LengthMismatch` → 400, `OffsetMismatch` → 409, `Busy` → 409 (or 423),
-/// `UploadExists` → 409, `InsufficientStorage` → 507, `Poisoned`/`Io` → 500.
+/// `UploadExists` → 409, `InsufficientStorage` → 507, `RangeNotSatisfiable` → 416,
+/// `Poisoned`/`Io`/`ObjectStore` → 500.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum BlobError {
@@ -61,6 +62,27 @@ pub enum BlobError {
     /// A writer was used again after one of its writes failed; the first error was returned then.
     #[error("writer unusable after an earlier write error")]
     Poisoned,
+    /// A byte range that does not lie within the blob.
+    #[error("range {start}..{end} is not within the blob's {len} bytes")]
+    RangeNotSatisfiable {
+        /// First byte asked for.
+        start: u64,
+        /// One past the last byte asked for.
+        end: u64,
+        /// The blob's length.
+        len: u64,
+    },
+    /// The object store (S3) failed or refused a request.
+    #[error("object store error while trying to {op} {key}: {source}")]
+    ObjectStore {
+        /// What was being done ("put", "get", "head", …).
+        op: &'static str,
+        /// The object key concerned.
+        key: String,
+        /// The object store's error.
+        #[source]
+        source: object_store::Error,
+    },
     /// Any other I/O failure, with what was being done and where.
     #[error("I/O error while trying to {op} {}: {source}", path.display())]
     Io {
