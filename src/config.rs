@@ -83,6 +83,10 @@ pub struct StoreArgs {
     /// DATA_DIR/orchesis.db.
     #[arg(long, global = true, env = "ORCHESIS_DATABASE_URL")]
     pub database_url: Option<String>,
+    /// Blob store: `s3://BUCKET/PREFIX` keeps blobs in S3 (endpoint and credentials from the
+    /// standard AWS_* variables), staging uploads in DATA_DIR/blobs. Default: DATA_DIR/blobs.
+    #[arg(long, global = true, env = "ORCHESIS_BLOB_URL")]
+    pub blob_url: Option<String>,
 }
 
 impl StoreArgs {
@@ -93,8 +97,20 @@ impl StoreArgs {
         }
     }
 
+    /// The local blob directory: the blob store, or with `--blob-url` its staging area.
     pub fn blob_dir(&self) -> PathBuf {
         self.data_dir.join("blobs")
+    }
+
+    /// The S3 location of `--blob-url`, if one is given.
+    pub fn blob_location(&self) -> Result<Option<blob::S3Location>, String> {
+        match &self.blob_url {
+            None => Ok(None),
+            Some(url) => url
+                .parse()
+                .map(Some)
+                .map_err(|e| format!("--blob-url `{url}`: {e}")),
+        }
     }
 }
 
@@ -201,6 +217,9 @@ impl ServeArgs {
                 "--database-url must start with sqlite:, postgres:// or postgresql://".to_owned(),
             );
         }
+        if let Err(e) = self.store.blob_location() {
+            problems.push(e);
+        }
         if problems.is_empty() {
             Ok(())
         } else {
@@ -269,6 +288,21 @@ mod tests {
             panic!("token create")
         };
         assert_eq!(scope, vec![Scope::Read, Scope::Upload]);
+
+        let cli =
+            Cli::try_parse_from(["orchesis", "serve", "--blob-url", "s3://archive/blobs"]).unwrap();
+        let Command::Serve(args) = cli.command else {
+            panic!("serve")
+        };
+        args.validate().unwrap();
+        let location = args.store.blob_location().unwrap().unwrap();
+        assert_eq!((location.bucket(), location.prefix()), ("archive", "blobs"));
+        let cli = Cli::try_parse_from(["orchesis", "serve", "--blob-url", "/srv/blobs"]).unwrap();
+        let Command::Serve(args) = cli.command else {
+            panic!("serve")
+        };
+        let problems = args.validate().unwrap_err();
+        assert!(problems.contains("--blob-url `/srv/blobs`"), "{problems}");
         assert!(
             Cli::try_parse_from(["orchesis", "admin", "token", "create", "--scope", "root"])
                 .is_err()

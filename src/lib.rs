@@ -36,12 +36,21 @@ pub async fn open_store(args: &config::StoreArgs) -> anyhow::Result<store::Store
 /// Builds the application state for `serve`.
 pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
     let store = open_store(&args.store).await?;
-    let blobs = blob::BlobStore::open_local(blob::StoreConfig {
+    let config = blob::StoreConfig {
         root: args.store.blob_dir(),
         min_free_bytes: args.min_free_bytes,
-    })
-    .await
-    .with_context(|| format!("opening blob store in {}", args.store.blob_dir().display()))?;
+    };
+    let blobs = match args.store.blob_location().map_err(anyhow::Error::msg)? {
+        None => blob::BlobStore::open_local(config).await.with_context(|| {
+            format!("opening blob store in {}", args.store.blob_dir().display())
+        })?,
+        Some(location) => {
+            let name = location.to_string();
+            blob::BlobStore::open_s3(location, config)
+                .await
+                .with_context(|| format!("opening blob store {name}"))?
+        }
+    };
     let stale = blobs
         .cleanup_tmp()
         .await
@@ -50,6 +59,16 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
         tracing::info!(
             files = stale,
             "removed unfinished blob writes left by an earlier run"
+        );
+    }
+    let sent = blobs
+        .publish_leftovers()
+        .await
+        .context("sending blobs an earlier run verified but did not send")?;
+    if sent > 0 {
+        tracing::info!(
+            blobs = sent,
+            "sent blobs an earlier run verified but did not send"
         );
     }
     Ok(AppState {

@@ -82,7 +82,13 @@ async fn run(command: Command) -> anyhow::Result<()> {
             let url = store::redact_url(&args.store.database_url());
             println!("listen: {}", args.listen);
             println!("database: {url}");
-            println!("blobs: {}", args.store.blob_dir().display());
+            match &args.store.blob_url {
+                Some(url) => println!(
+                    "blobs: {url} (staging in {})",
+                    args.store.blob_dir().display()
+                ),
+                None => println!("blobs: {}", args.store.blob_dir().display()),
+            }
             println!("anonymous read: {}", args.anonymous_read);
             println!(
                 "max upload: {} bytes; chunk body limit {} bytes",

@@ -129,6 +129,16 @@ pub fn blob_error(e: BlobError) -> ApiError {
                 "{actual} bytes were received, but {expected} were declared; nothing was stored"
             ),
         ),
+        BlobError::RangeNotSatisfiable { start, end, len } => ApiError::new(
+            StatusCode::RANGE_NOT_SATISFIABLE,
+            "range-not-satisfiable",
+            format!("bytes {start}..{end} are not within the blob's {len} bytes"),
+        ),
+        // The object store could not be reached or refused us: the client may retry later.
+        e @ BlobError::ObjectStore { .. } => {
+            tracing::error!(error = %e, "object store");
+            ApiError::unavailable("the blob store is not answering; retry shortly")
+        }
         other => ApiError::internal("blob store", other),
     }
 }
@@ -425,8 +435,8 @@ async fn recover_published(state: &AppState, upload: store::Upload) -> ApiResult
     let Some(digest) = noted.map(|(d, _)| d).or(declared) else {
         return Ok(upload);
     };
-    match state.blobs.len(&digest).await {
-        Ok(len) if len == upload.length as u64 => {}
+    match state.blobs.recover(&digest).await {
+        Ok(Some(len)) if len == upload.length as u64 => {}
         _ => return Ok(upload),
     }
     tracing::info!(upload = %upload.id, "recording an upload whose blob an earlier run published");
@@ -722,8 +732,7 @@ async fn finish_upload(
     let blob_id = UploadId::from_uuid(id);
     let info = match state
         .blobs
-        .uploads()
-        .finalize(&blob_id, expected, Some(length))
+        .finalize_upload(&blob_id, expected, Some(length))
         .await
     {
         Ok(info) => info,

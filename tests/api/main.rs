@@ -9,4 +9,5 @@ mod crash;
 mod interop;
 mod jobs;
 mod resources;
+mod s3;
 mod tus;
