@@ -933,29 +933,128 @@ async fn put_asset(
     Ok(response)
 }
 
-/// `GET /api/v1/assets/{id}/content`: the asset's bytes.
+/// What a `Range` request asks of a blob of known length.
+#[derive(Debug, PartialEq, Eq)]
+enum RangeAsk {
+    Whole,
+    Part(std::ops::Range<u64>),
+    Unsatisfiable,
+}
+
+/// Resolves `Range: bytes=A-B | A- | -N` (one range) against `len`. Anything else (another
+/// unit, several ranges, bad syntax) is ignored and the whole blob served, as RFC 9110 §14.2
+/// allows a server to do.
+fn byte_range(headers: &HeaderMap, len: u64) -> RangeAsk {
+    let Some(spec) = header_str(headers, &header::RANGE)
+        .and_then(|v| v.trim().strip_prefix("bytes="))
+        .filter(|s| !s.contains(','))
+    else {
+        return RangeAsk::Whole;
+    };
+    let Some((first, last)) = spec.split_once('-') else {
+        return RangeAsk::Whole;
+    };
+    let (first, last) = (first.trim(), last.trim());
+    match (first.parse::<u64>(), last.parse::<u64>()) {
+        (Ok(start), Ok(end)) if start <= end => {
+            if start >= len {
+                RangeAsk::Unsatisfiable
+            } else {
+                RangeAsk::Part(start..end.min(len - 1) + 1)
+            }
+        }
+        (Ok(start), Err(_)) if last.is_empty() => {
+            if start >= len {
+                RangeAsk::Unsatisfiable
+            } else {
+                RangeAsk::Part(start..len)
+            }
+        }
+        (Err(_), Ok(suffix)) if first.is_empty() => {
+            if suffix == 0 || len == 0 {
+                RangeAsk::Unsatisfiable
+            } else {
+                RangeAsk::Part(len.saturating_sub(suffix)..len)
+            }
+        }
+        _ => RangeAsk::Whole,
+    }
+}
+
+fn stream_body(reader: impl tokio::io::AsyncRead + Send + 'static) -> Body {
+    Body::from_stream(tokio_util::io::ReaderStream::with_capacity(
+        reader,
+        256 * 1024,
+    ))
+}
+
+/// `GET /api/v1/assets/{id}/content`: the asset's bytes, or one byte range of them
+/// (`Range`, honoured unless `If-Range` names another version).
 async fn download(
     State(state): State<AppState>,
     _: Read,
     ApiPath(id): ApiPath<Uuid>,
+    headers: HeaderMap,
 ) -> ApiResult<Response> {
     let asset = state.store.get::<AssetData>(id).await?;
     let digest = Sha256Digest::from_hex(&asset.data.sha256)
         .map_err(|e| ApiError::internal("asset digest", e))?;
-    let (reader, len) = state.blobs.open(&digest).await.map_err(blob_error)?;
-    let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(
-        reader,
-        256 * 1024,
-    ));
-    let mut response = body.into_response();
+    let etag = format!("\"{}\"", asset.data.sha256);
+    let size = u64::try_from(asset.data.size).unwrap_or(0);
+    let ask = match header_str(&headers, &header::IF_RANGE) {
+        Some(v) if v.trim() != etag => RangeAsk::Whole,
+        _ => byte_range(&headers, size),
+    };
+    let mut response = match ask {
+        RangeAsk::Unsatisfiable => {
+            return Err(ApiError::new(
+                StatusCode::RANGE_NOT_SATISFIABLE,
+                "range-not-satisfiable",
+                format!("the asset has {size} bytes; the requested range is outside them"),
+            )
+            .with_header(
+                header::CONTENT_RANGE,
+                HeaderValue::from_str(&format!("bytes */{size}"))
+                    .map_err(|e| ApiError::internal("content-range", e))?,
+            ));
+        }
+        RangeAsk::Part(range) => {
+            let (reader, total) = state
+                .blobs
+                .open_range(&digest, range.clone())
+                .await
+                .map_err(blob_error)?;
+            let mut response = stream_body(reader).into_response();
+            *response.status_mut() = StatusCode::PARTIAL_CONTENT;
+            let h = response.headers_mut();
+            h.insert(
+                header::CONTENT_LENGTH,
+                HeaderValue::from(range.end - range.start),
+            );
+            h.insert(
+                header::CONTENT_RANGE,
+                HeaderValue::from_str(&format!("bytes {}-{}/{total}", range.start, range.end - 1))
+                    .map_err(|e| ApiError::internal("content-range", e))?,
+            );
+            response
+        }
+        RangeAsk::Whole => {
+            let (reader, len) = state.blobs.open(&digest).await.map_err(blob_error)?;
+            let mut response = stream_body(reader).into_response();
+            response
+                .headers_mut()
+                .insert(header::CONTENT_LENGTH, HeaderValue::from(len));
+            response
+        }
+    };
     let h = response.headers_mut();
-    h.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
+    h.insert(header::ACCEPT_RANGES, HeaderValue::from_static("bytes"));
     h.insert(
         header::CONTENT_TYPE,
         HeaderValue::from_str(&asset.data.media_type)
             .unwrap_or(HeaderValue::from_static("application/octet-stream")),
     );
-    if let Ok(v) = HeaderValue::from_str(&format!("\"{}\"", asset.data.sha256)) {
+    if let Ok(v) = HeaderValue::from_str(&etag) {
         h.insert(header::ETAG, v);
     }
     if let Ok(v) = HeaderValue::from_str(&format!("sha-256=:{}:", digest.to_base64())) {
@@ -967,6 +1066,35 @@ async fn download(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn byte_ranges_resolve_against_the_length() {
+        let ask = |range: &str, len: u64| {
+            let mut h = HeaderMap::new();
+            h.insert(header::RANGE, HeaderValue::from_str(range).unwrap());
+            byte_range(&h, len)
+        };
+        assert_eq!(ask("bytes=0-9", 100), RangeAsk::Part(0..10));
+        assert_eq!(ask("bytes=90-200", 100), RangeAsk::Part(90..100));
+        assert_eq!(ask("bytes=95-", 100), RangeAsk::Part(95..100));
+        assert_eq!(ask("bytes=-10", 100), RangeAsk::Part(90..100));
+        assert_eq!(ask("bytes=-500", 100), RangeAsk::Part(0..100));
+        assert_eq!(ask("bytes=100-", 100), RangeAsk::Unsatisfiable);
+        assert_eq!(ask("bytes=100-120", 100), RangeAsk::Unsatisfiable);
+        assert_eq!(ask("bytes=-0", 100), RangeAsk::Unsatisfiable);
+        assert_eq!(ask("bytes=0-", 0), RangeAsk::Unsatisfiable);
+        // Ignored, so the whole blob is served.
+        for ignored in [
+            "bytes=9-3",
+            "bytes=0-1,5-6",
+            "items=0-1",
+            "bytes=a-b",
+            "bytes=5",
+        ] {
+            assert_eq!(ask(ignored, 100), RangeAsk::Whole, "{ignored}");
+        }
+        assert_eq!(byte_range(&HeaderMap::new(), 100), RangeAsk::Whole);
+    }
 
     #[test]
     fn metadata_parses_tus_pairs() {

@@ -73,6 +73,8 @@ async fn tus_upload_lands_in_s3_and_downloads_intact() {
     );
     let back = r.bytes().await.unwrap();
     assert!(back == bytes, "download differs from the upload");
+    // Range requests are bounded GETs on S3.
+    crate::download::check_ranges(&server, &asset, &bytes).await;
 
     // A small file by PUT: one conditional S3 PUT.
     let small = b"[cam_01]\nfocal = 1400\n".to_vec();
