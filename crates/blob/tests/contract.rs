@@ -187,7 +187,10 @@ async fn ranges_and_seeks(store: BlobStore) {
     assert!(read_range(&store, &digest, len..len).await.is_empty());
     let (_, total) = store.open_range(&digest, 5..6).await.unwrap();
     assert_eq!(total, len, "open_range reports the whole length");
-    for bad in [5..len + 1, len + 1..len + 2, 10..5] {
+    // A reversed range (start after end) is refused like one past the end.
+    #[allow(clippy::reversed_empty_ranges)]
+    let reversed = 10..5;
+    for bad in [5..len + 1, len + 1..len + 2, reversed] {
         match store.open_range(&digest, bad.clone()).await {
             Err(BlobError::RangeNotSatisfiable { start, end, len: l }) => {
                 assert_eq!((start, end, l), (bad.start, bad.end, len));
