@@ -437,6 +437,8 @@ async fn recover_published(state: &AppState, upload: store::Upload) -> ApiResult
     };
     match state.blobs.recover(&digest).await {
         Ok(Some(len)) if len == upload.length as u64 => {}
+        // S3 is not answering: say so (503) rather than let the upload look gone.
+        Err(e @ BlobError::ObjectStore { .. }) => return Err(blob_error(e)),
         _ => return Ok(upload),
     }
     tracing::info!(upload = %upload.id, "recording an upload whose blob an earlier run published");
