@@ -35,25 +35,33 @@ pub async fn open_store(args: &config::StoreArgs) -> anyhow::Result<store::Store
     Ok(store)
 }
 
-/// Opens the local blob store of `args` for `orchesis work`, whose jobs read and write blobs.
-pub async fn open_blobs(args: &config::StoreArgs) -> anyhow::Result<blob::BlobStore> {
-    blob::BlobStore::open_local(blob::StoreConfig {
+/// Opens the blob store of `args`: the local directory, or the S3 bucket of `--blob-url`
+/// (whose uploads and publishes stage under the local blob directory).
+pub async fn open_blobs(
+    args: &config::StoreArgs,
+    min_free_bytes: u64,
+) -> anyhow::Result<blob::BlobStore> {
+    let config = blob::StoreConfig {
         root: args.blob_dir(),
-        min_free_bytes: config::DEFAULT_MIN_FREE_BYTES,
+        min_free_bytes,
+    };
+    Ok(match args.blob_location().map_err(anyhow::Error::msg)? {
+        None => blob::BlobStore::open_local(config)
+            .await
+            .with_context(|| format!("opening blob store in {}", args.blob_dir().display()))?,
+        Some(location) => {
+            let name = location.to_string();
+            blob::BlobStore::open_s3(location, config)
+                .await
+                .with_context(|| format!("opening blob store {name}"))?
+        }
     })
-    .await
-    .with_context(|| format!("opening blob store in {}", args.blob_dir().display()))
 }
 
 /// Builds the application state for `serve`.
 pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
     let store = open_store(&args.store).await?;
-    let blobs = blob::BlobStore::open_local(blob::StoreConfig {
-        root: args.store.blob_dir(),
-        min_free_bytes: args.min_free_bytes,
-    })
-    .await
-    .with_context(|| format!("opening blob store in {}", args.store.blob_dir().display()))?;
+    let blobs = open_blobs(&args.store, args.min_free_bytes).await?;
     let stale = blobs
         .cleanup_tmp()
         .await
@@ -62,6 +70,16 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
         tracing::info!(
             files = stale,
             "removed unfinished blob writes left by an earlier run"
+        );
+    }
+    let sent = blobs
+        .publish_leftovers()
+        .await
+        .context("sending blobs an earlier run verified but did not send")?;
+    if sent > 0 {
+        tracing::info!(
+            blobs = sent,
+            "sent blobs an earlier run verified but did not send"
         );
     }
     Ok(AppState {

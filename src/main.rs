@@ -58,7 +58,9 @@ async fn run(command: Command) -> anyhow::Result<()> {
         Command::Work(args) => {
             let store = orchesis::open_store(&args.store).await?;
             let mut config = args.worker.pool_config();
-            config.blobs = Some(orchesis::open_blobs(&args.store).await?);
+            config.blobs = Some(
+                orchesis::open_blobs(&args.store, orchesis::config::DEFAULT_MIN_FREE_BYTES).await?,
+            );
             println!("orchesis worker pool running {} workers", config.workers);
             let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
             let pool = tokio::spawn(orchesis::worker::run_pool(
@@ -87,7 +89,13 @@ async fn run(command: Command) -> anyhow::Result<()> {
             let url = store::redact_url(&args.store.database_url());
             println!("listen: {}", args.listen);
             println!("database: {url}");
-            println!("blobs: {}", args.store.blob_dir().display());
+            match &args.store.blob_url {
+                Some(url) => println!(
+                    "blobs: {url} (staging in {})",
+                    args.store.blob_dir().display()
+                ),
+                None => println!("blobs: {}", args.store.blob_dir().display()),
+            }
             println!("anonymous read: {}", args.anonymous_read);
             println!(
                 "max upload: {} bytes; chunk body limit {} bytes",
