@@ -144,7 +144,7 @@ pub struct Job {
     pub finished_at: Option<Timestamp>,
 }
 
-const JOB_COLUMNS: &str = "id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
+pub(crate) const JOB_COLUMNS: &str = "id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
     run_after_ms, lease_owner, lease_expires_ms, progress_done, progress_total, progress_stage, progress_message, \
     last_error, created_ms, updated_ms, finished_ms";
 
@@ -155,7 +155,7 @@ fn corrupt(detail: impl fmt::Display) -> StoreError {
     }
 }
 
-fn job_from_row(row: &sqlx::any::AnyRow) -> Result<Job, StoreError> {
+pub(crate) fn job_from_row(row: &sqlx::any::AnyRow) -> Result<Job, StoreError> {
     let text = |c: &str| row.try_get::<String, _>(c);
     Ok(Job {
         id: Uuid::parse_str(&text("id")?).map_err(corrupt)?,
@@ -370,6 +370,9 @@ impl Store {
         .execute(&mut *tx)
         .await?
         .rows_affected();
+        if n == 1 {
+            crate::webhooks::record_job_end(&mut tx, id).await?;
+        }
         tx.commit().await?;
         Ok(n == 1)
     }
@@ -420,6 +423,9 @@ impl Store {
         .bind(id.to_string())
         .execute(&mut *tx)
         .await?;
+        if state != JobState::Queued {
+            crate::webhooks::record_job_end(&mut tx, id).await?;
+        }
         tx.commit().await?;
         Ok(Some(state))
     }
@@ -429,22 +435,28 @@ impl Store {
     pub async fn requeue_expired(&self) -> Result<u64, StoreError> {
         let now = now_ms();
         let mut tx = self.begin_write().await?;
-        let n = sqlx::query(
+        let rows = sqlx::query(
             "UPDATE jobs SET state = CASE WHEN attempts >= max_attempts THEN 'dead' ELSE 'queued' END, \
              last_error = COALESCE(last_error, 'the worker stopped renewing its lease'), \
              lease_owner = NULL, lease_expires_ms = NULL, run_after_ms = $1, updated_ms = $2, \
              finished_ms = CASE WHEN attempts >= max_attempts THEN $3 ELSE NULL END \
-             WHERE state = 'running' AND lease_expires_ms < $4",
+             WHERE state = 'running' AND lease_expires_ms < $4 RETURNING id, state",
         )
         .bind(now)
         .bind(now)
         .bind(now)
         .bind(now)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
+        .fetch_all(&mut *tx)
+        .await?;
+        // A job whose attempts ran out here has ended: tell its webhooks (the outbox).
+        for row in &rows {
+            if row.try_get::<String, _>("state")? == "dead" {
+                let id = Uuid::parse_str(&row.try_get::<String, _>("id")?).map_err(corrupt)?;
+                crate::webhooks::record_job_end(&mut tx, id).await?;
+            }
+        }
         tx.commit().await?;
-        Ok(n)
+        Ok(rows.len() as u64)
     }
 
     /// Cancels a job that has not finished. A running job's worker learns of it at its next
@@ -464,6 +476,7 @@ impl Store {
         .rows_affected();
         if n == 1 {
             Self::audit(&mut tx, actor, "cancel", "job", &id.to_string()).await?;
+            crate::webhooks::record_job_end(&mut tx, id).await?;
         }
         tx.commit().await?;
         let job = self.get_job(id).await?;

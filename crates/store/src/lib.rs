@@ -1,11 +1,13 @@
 //! Metadata store: one contract over SQLite and PostgreSQL.
 //!
 //! Everything the archive knows about its recordings (performers, works, sessions, takes,
-//! cameras, assets, blobs, uploads, tokens and the audit log) lives behind [`Store`]. Both
-//! backends run the same SQL through sqlx's `Any` driver; the schemas in `migrations/sqlite`
-//! and `migrations/postgres` are kept column-for-column identical, so that every query in
-//! this crate is written once. This crate knows nothing of HTTP, blobs' bytes or compute.
+//! cameras, assets, blobs, uploads, tokens, jobs, webhooks and the audit log) lives behind
+//! [`Store`]. Both backends run the same SQL through sqlx's `Any` driver; the schemas in
+//! `migrations/sqlite` and `migrations/postgres` are kept column-for-column identical, so
+//! that every query in this crate is written once. This crate knows nothing of HTTP, blobs'
+//! bytes or compute.
 
+pub mod copy;
 mod entity;
 mod error;
 pub mod jobs;
@@ -13,6 +15,7 @@ pub mod model;
 pub mod testing;
 mod tokens;
 mod uploads;
+pub mod webhooks;
 
 use std::path::Path;
 use std::str::FromStr;
