@@ -49,6 +49,22 @@ pub enum AdminCommand {
         #[command(subcommand)]
         command: TokenCommand,
     },
+    /// Copy every row of one database into another, empty one (e.g. SQLite to PostgreSQL),
+    /// then check that every blob the rows name is in the blob store with the right hash.
+    CopyStore(CopyStoreArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CopyStoreArgs {
+    /// Database to copy from: `sqlite://PATH` or `postgres://…` (at this binary's migration).
+    #[arg(long)]
+    pub from: String,
+    /// Database to copy into: migrated first, and it must hold no rows.
+    #[arg(long)]
+    pub to: String,
+    /// Rows per INSERT statement.
+    #[arg(long, default_value_t = 500)]
+    pub batch_size: usize,
 }
 
 #[derive(Debug, Subcommand)]
@@ -98,6 +114,31 @@ impl StoreArgs {
     }
 }
 
+/// How `serve` delivers webhooks (events about ended jobs, see docs/operations.md).
+#[derive(Debug, Clone, Args)]
+pub struct WebhookArgs {
+    /// Attempts to deliver one event before it is marked failed.
+    #[arg(long, env = "ORCHESIS_WEBHOOK_MAX_ATTEMPTS", default_value_t = 8)]
+    pub webhook_max_attempts: u32,
+    /// Milliseconds before the first retry; each further retry waits about twice as long.
+    #[arg(long, env = "ORCHESIS_WEBHOOK_RETRY_BASE_MS", default_value_t = 10_000)]
+    pub webhook_retry_base_ms: u64,
+    /// Seconds one delivery (connect, send, answer) may take.
+    #[arg(long, env = "ORCHESIS_WEBHOOK_TIMEOUT_SECS", default_value_t = 10)]
+    pub webhook_timeout_secs: u64,
+}
+
+impl WebhookArgs {
+    pub fn sender_config(&self) -> crate::webhook::SenderConfig {
+        crate::webhook::SenderConfig {
+            max_attempts: i64::from(self.webhook_max_attempts.max(1)),
+            retry_base: Duration::from_millis(self.webhook_retry_base_ms.max(1)),
+            timeout: Duration::from_secs(self.webhook_timeout_secs.max(1)),
+            ..crate::webhook::SenderConfig::default()
+        }
+    }
+}
+
 /// How many jobs run at once in this process.
 #[derive(Debug, Clone, Args)]
 pub struct WorkerArgs {
@@ -134,6 +175,8 @@ pub struct ServeArgs {
     pub store: StoreArgs,
     #[command(flatten)]
     pub worker: WorkerArgs,
+    #[command(flatten)]
+    pub webhooks: WebhookArgs,
     /// Address to listen on; port 0 picks a free port.
     #[arg(long, env = "ORCHESIS_LISTEN", default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,
@@ -200,6 +243,9 @@ impl ServeArgs {
             problems.push(
                 "--database-url must start with sqlite:, postgres:// or postgresql://".to_owned(),
             );
+        }
+        if self.webhooks.webhook_max_attempts == 0 || self.webhooks.webhook_max_attempts > 100 {
+            problems.push("--webhook-max-attempts must be between 1 and 100".to_owned());
         }
         if problems.is_empty() {
             Ok(())

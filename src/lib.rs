@@ -3,9 +3,11 @@
 
 pub mod bench;
 pub mod config;
+pub mod copy_store;
 pub mod http;
 pub mod metrics;
 pub mod state;
+pub mod webhook;
 pub mod worker;
 
 use std::future::Future;
@@ -64,7 +66,7 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
 
 /// Serves `state` on `listener` with `pool` workers until `shutdown` resolves, then finishes
 /// requests in flight and lets running jobs finish (within the pool's grace period). Also
-/// sweeps expired uploads every minute.
+/// sweeps expired uploads every minute and sends webhook events from the outbox.
 pub async fn serve(
     state: AppState,
     listener: TcpListener,
@@ -76,6 +78,11 @@ pub async fn serve(
         state.store.clone(),
         pool,
         state.job_wake.clone(),
+        stop_rx.clone(),
+    ));
+    let webhooks = tokio::spawn(webhook::run_sender(
+        state.store.clone(),
+        state.settings.webhooks.clone(),
         stop_rx,
     ));
     let sweeper = {
@@ -99,6 +106,10 @@ pub async fn serve(
     sweeper.abort();
     let _ = stop_tx.send(true);
     let _ = workers.await;
+    match webhooks.await {
+        Ok(Err(e)) => tracing::error!(error = %e, "the webhook sender stopped"),
+        Ok(Ok(())) | Err(_) => {}
+    }
     store.close().await;
     result.context("serving HTTP")
 }

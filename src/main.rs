@@ -93,6 +93,10 @@ async fn run(command: Command) -> anyhow::Result<()> {
         }
         Command::Admin {
             store: store_args,
+            command: AdminCommand::CopyStore(copy),
+        } => orchesis::copy_store::run(&store_args, &copy).await,
+        Command::Admin {
+            store: store_args,
             command: AdminCommand::Token { command },
         } => {
             let store = orchesis::open_store(&store_args).await?;

@@ -17,6 +17,8 @@ pub struct Settings {
     pub upload_expiry: Duration,
     pub request_timeout: Duration,
     pub cors_origins: Vec<String>,
+    /// How the webhook sender posts events.
+    pub webhooks: crate::webhook::SenderConfig,
 }
 
 impl Settings {
@@ -29,6 +31,7 @@ impl Settings {
             upload_expiry: args.upload_expiry(),
             request_timeout: args.request_timeout(),
             cors_origins: args.cors_origins.clone(),
+            webhooks: args.webhooks.sender_config(),
         }
     }
 }

@@ -10,6 +10,7 @@ pub mod openapi;
 mod resources;
 mod tokens;
 pub mod uploads;
+pub mod webhooks;
 
 use std::time::Instant;
 
@@ -52,6 +53,18 @@ pub fn app(state: AppState) -> Router {
         .route("/api/v1/jobs/{id}", get(jobs::get))
         .route("/api/v1/jobs/{id}/cancel", post(jobs::cancel))
         .route("/api/v1/jobs/{id}/result", get(jobs::result))
+        .route(
+            "/api/v1/webhooks",
+            get(webhooks::list).post(webhooks::create),
+        )
+        .route(
+            "/api/v1/webhooks/{id}",
+            get(webhooks::get).delete(webhooks::delete),
+        )
+        .route(
+            "/api/v1/webhooks/{id}/deliveries",
+            get(webhooks::deliveries),
+        )
         .layer(DefaultBodyLimit::max(settings.json_body_limit))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,

@@ -172,6 +172,104 @@ fn collection<T: Entity + ToSchema>(
     );
 }
 
+/// `/api/v1/webhooks…` (scope admin).
+fn webhook_paths(paths: &mut Paths) {
+    let json = |desc: &str, schema: &str| {
+        ResponseBuilder::new()
+            .description(desc)
+            .content("application/json", json_ref(schema))
+            .build()
+    };
+    paths.add_path_operation(
+        "/api/v1/webhooks",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("webhooks")
+            .operation_id(Some("create_webhook"))
+            .summary(Some("Register a webhook (scope admin)".to_owned()))
+            .description(Some(
+                "When a job ends (succeeded, failed, dead, cancelled) the server POSTs a JSON event to `url`, \
+                 signed with `Orchesis-Signature: t=<unix seconds>,v1=<hex HMAC-SHA256(secret, \"<t>.<body>\")>`; \
+                 retried with exponential backoff; each attempt is logged. Delivery is at least once: receivers \
+                 drop repeats by `Orchesis-Event-Id`."
+                    .to_owned(),
+            ))
+            .request_body(Some(
+                RequestBodyBuilder::new()
+                    .required(Some(Required::True))
+                    .content("application/json", json_ref("CreateWebhook"))
+                    .build(),
+            ))
+            .response("201", json("Registered; the secret is shown this once", "CreatedWebhook"))
+            .response(
+                "422",
+                problem_response("Bad URL (http/https only), secret, token or session"),
+            ),
+    );
+    paths.add_path_operation(
+        "/api/v1/webhooks",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("webhooks")
+            .operation_id(Some("list_webhooks"))
+            .summary(Some(
+                "List webhooks, never their secrets (scope admin)".to_owned(),
+            ))
+            .response(
+                "200",
+                ResponseBuilder::new()
+                    .description("Webhooks with delivery counts")
+                    .content(
+                        "application/json",
+                        ContentBuilder::new()
+                            .schema(Some(
+                                ArrayBuilder::new().items(Ref::from_schema_name("Webhook")),
+                            ))
+                            .build(),
+                    )
+                    .build(),
+            ),
+    );
+    paths.add_path_operation(
+        "/api/v1/webhooks/{id}",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("webhooks")
+            .operation_id(Some("get_webhook"))
+            .parameter(id_param("webhook"))
+            .response("200", json("The webhook, without its secret", "Webhook"))
+            .response("404", problem_response("No such webhook")),
+    );
+    paths.add_path_operation(
+        "/api/v1/webhooks/{id}",
+        vec![HttpMethod::Delete],
+        OperationBuilder::new()
+            .tag("webhooks")
+            .operation_id(Some("delete_webhook"))
+            .summary(Some(
+                "Delete a webhook, its pending events and its delivery log (scope admin)"
+                    .to_owned(),
+            ))
+            .parameter(id_param("webhook"))
+            .response("204", ResponseBuilder::new().description("Deleted").build())
+            .response("404", problem_response("No such webhook")),
+    );
+    paths.add_path_operation(
+        "/api/v1/webhooks/{id}/deliveries",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("webhooks")
+            .operation_id(Some("webhook_deliveries"))
+            .summary(Some(
+                "Delivery log: one entry per attempt, oldest first; `cursor`, `limit` (scope admin)"
+                    .to_owned(),
+            ))
+            .parameter(id_param("webhook"))
+            .response("200", json("Attempts with status code, error and times", "DeliveryLog"))
+            .response("404", problem_response("No such webhook")),
+    );
+}
+
 fn build() -> OpenApi {
     let mut paths = Paths::new();
     let mut schemas: Vec<(String, RefOr<Schema>)> = Vec::new();
@@ -424,6 +522,7 @@ fn build() -> OpenApi {
             .parameter(id_param("token"))
             .response("200", empty("Revoked")),
     );
+    webhook_paths(&mut paths);
     for (path, what) in [
         ("/healthz", "Process is up"),
         ("/readyz", "Database and blob store usable"),
@@ -474,6 +573,28 @@ fn build() -> OpenApi {
         <super::jobs::CreateJob as PartialSchema>::schema(),
     ));
     <store::jobs::Job as ToSchema>::schemas(&mut nested);
+    for (name, schema) in [
+        (
+            "Webhook",
+            <store::webhooks::Webhook as PartialSchema>::schema(),
+        ),
+        (
+            "CreateWebhook",
+            <super::webhooks::CreateWebhook as PartialSchema>::schema(),
+        ),
+        (
+            "CreatedWebhook",
+            <super::webhooks::CreatedWebhook as PartialSchema>::schema(),
+        ),
+        (
+            "DeliveryLog",
+            <super::webhooks::DeliveryLog as PartialSchema>::schema(),
+        ),
+    ] {
+        nested.push((name.to_owned(), schema));
+    }
+    <store::webhooks::Webhook as ToSchema>::schemas(&mut nested);
+    <super::webhooks::DeliveryLog as ToSchema>::schemas(&mut nested);
     <CameraData as ToSchema>::schemas(&mut nested);
     <AssetData as ToSchema>::schemas(&mut nested);
     for (name, schema) in nested {
