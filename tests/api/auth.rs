@@ -48,6 +48,23 @@ async fn every_route_checks_its_scope() {
             Need::Admin,
         ),
         (Method::GET, "/api/v1/audit".to_owned(), Need::Admin),
+        (Method::GET, "/api/v1/webhooks".to_owned(), Need::Admin),
+        (Method::POST, "/api/v1/webhooks".to_owned(), Need::Admin),
+        (
+            Method::GET,
+            format!("/api/v1/webhooks/{missing}"),
+            Need::Admin,
+        ),
+        (
+            Method::DELETE,
+            format!("/api/v1/webhooks/{missing}"),
+            Need::Admin,
+        ),
+        (
+            Method::GET,
+            format!("/api/v1/webhooks/{missing}/deliveries"),
+            Need::Admin,
+        ),
         (Method::POST, "/api/v1/uploads".to_owned(), Need::Upload),
         (
             Method::HEAD,

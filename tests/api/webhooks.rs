@@ -422,6 +422,48 @@ async fn bad_registrations_are_refused_clearly() {
         .await
         .unwrap();
     assert_eq!(r.status(), 404);
+    // The OpenAPI document describes the routes, and every schema it refers to exists.
+    let (_, doc) = server.get_json("/api/openapi.json", "").await;
+    for (path, methods) in [
+        ("/api/v1/webhooks", &["get", "post"][..]),
+        ("/api/v1/webhooks/{id}", &["get", "delete"][..]),
+        ("/api/v1/webhooks/{id}/deliveries", &["get"][..]),
+    ] {
+        for m in methods {
+            assert!(
+                doc["paths"][path].get(*m).is_some(),
+                "OpenAPI lacks {m} {path}"
+            );
+        }
+    }
+    let mut refs = Vec::new();
+    fn collect(v: &Value, out: &mut Vec<String>) {
+        match v {
+            Value::Object(m) => {
+                if let Some(Value::String(r)) = m.get("$ref") {
+                    out.push(r.clone());
+                }
+                m.values().for_each(|v| collect(v, out));
+            }
+            Value::Array(a) => a.iter().for_each(|v| collect(v, out)),
+            _ => {}
+        }
+    }
+    collect(&doc, &mut refs);
+    for name in ["Webhook", "CreateWebhook", "CreatedWebhook", "DeliveryLog"] {
+        assert!(
+            refs.contains(&format!("#/components/schemas/{name}")),
+            "nothing refers to {name}"
+        );
+    }
+    for r in &refs {
+        let name = r.trim_start_matches("#/components/schemas/");
+        assert!(
+            doc["components"]["schemas"].get(name).is_some(),
+            "{r} does not resolve"
+        );
+    }
+
     // Upload scope is not enough to register a webhook.
     let upload = server.token(&["upload"]).await;
     let (s, _) = server
