@@ -7,6 +7,7 @@ mod bad_input;
 mod cli;
 mod copy_store;
 mod crash;
+mod deploy;
 mod interop;
 mod jobs;
 mod resources;
