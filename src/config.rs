@@ -52,6 +52,9 @@ pub enum AdminCommand {
     /// Copy every row of one database into another, empty one (e.g. SQLite to PostgreSQL),
     /// then check that every blob the rows name is in the blob store with the right hash.
     CopyStore(CopyStoreArgs),
+    /// Check that every blob the database names is in the blob store and hashes to its name
+    /// (e.g. after restoring a backup); exits non-zero on any missing or corrupt blob.
+    VerifyBlobs,
 }
 
 #[derive(Debug, Clone, Args)]

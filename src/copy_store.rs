@@ -72,17 +72,75 @@ pub async fn check_blobs(
     Ok(check)
 }
 
-/// Runs the command: migrate the target, copy, check blobs, report.
-pub async fn run(store_args: &StoreArgs, args: &CopyStoreArgs) -> anyhow::Result<()> {
+/// The blob store of `store_args`, which must exist: opening a local store creates its
+/// directories, and a mistyped --data-dir would then show every blob as missing.
+fn existing_blob_root(store_args: &StoreArgs) -> anyhow::Result<std::path::PathBuf> {
     let blob_root = store_args.blob_dir();
-    // Opening a local store creates its directories; a mistyped --data-dir would then show
-    // every blob as missing. Say what is wrong instead.
     if !blob_root.join("sha256").is_dir() {
         anyhow::bail!(
             "no blob store at {}: pass the archive's --data-dir",
             blob_root.display()
         );
     }
+    Ok(blob_root)
+}
+
+/// Checks every blob `store` names against the blob store of `blob_root`; prints the
+/// problems and the counts; fails if any blob is missing or corrupt.
+async fn verify_and_report(
+    store: &store::Store,
+    blob_root: &std::path::Path,
+) -> anyhow::Result<()> {
+    let refs = store
+        .blob_refs()
+        .await
+        .context("listing the blobs the metadata names")?;
+    let blobs = blob::BlobStore::open_local(blob::StoreConfig {
+        root: blob_root.to_path_buf(),
+        min_free_bytes: 0,
+    })
+    .await
+    .with_context(|| format!("opening the blob store in {}", blob_root.display()))?;
+    println!("verifying {} blobs in {}", refs.len(), blob_root.display());
+    let check = check_blobs(&blobs, &refs).await?;
+    for name in &check.missing {
+        println!("  missing  {name}");
+    }
+    for (name, why) in &check.corrupt {
+        println!("  corrupt  {name}: {why}");
+    }
+    println!(
+        "blobs: {} ok ({} bytes), {} missing, {} corrupt",
+        check.ok,
+        check.bytes,
+        check.missing.len(),
+        check.corrupt.len()
+    );
+    let bad = check.missing.len() + check.corrupt.len();
+    if bad > 0 {
+        anyhow::bail!(
+            "{bad} blobs failed verification; the blob store does not match the metadata"
+        );
+    }
+    Ok(())
+}
+
+/// `orchesis admin verify-blobs`: the blob check alone, on the store of `store_args` (read
+/// only: no migrations are run).
+pub async fn verify(store_args: &StoreArgs) -> anyhow::Result<()> {
+    let blob_root = existing_blob_root(store_args)?;
+    let url = store_args.database_url();
+    let store = store::Store::connect(&url)
+        .await
+        .with_context(|| format!("opening {}", store::redact_url(&url)))?;
+    let result = verify_and_report(&store, &blob_root).await;
+    store.close().await;
+    result
+}
+
+/// Runs the command: migrate the target, copy, check blobs, report.
+pub async fn run(store_args: &StoreArgs, args: &CopyStoreArgs) -> anyhow::Result<()> {
+    let blob_root = existing_blob_root(store_args)?;
     let source = store::Store::connect(&args.from)
         .await
         .with_context(|| format!("opening the source {}", store::redact_url(&args.from)))?;
@@ -111,38 +169,10 @@ pub async fn run(store_args: &StoreArgs, args: &CopyStoreArgs) -> anyhow::Result
         report.tables.len()
     );
 
-    let refs = target
-        .blob_refs()
-        .await
-        .context("listing the blobs the metadata names")?;
-    let blobs = blob::BlobStore::open_local(blob::StoreConfig {
-        root: blob_root.clone(),
-        min_free_bytes: 0,
-    })
-    .await
-    .with_context(|| format!("opening the blob store in {}", blob_root.display()))?;
-    println!("verifying {} blobs in {}", refs.len(), blob_root.display());
-    let check = check_blobs(&blobs, &refs).await?;
-    for name in &check.missing {
-        println!("  missing  {name}");
-    }
-    for (name, why) in &check.corrupt {
-        println!("  corrupt  {name}: {why}");
-    }
-    println!(
-        "blobs: {} ok ({} bytes), {} missing, {} corrupt",
-        check.ok,
-        check.bytes,
-        check.missing.len(),
-        check.corrupt.len()
-    );
     source.close().await;
+    let result = verify_and_report(&target, &blob_root)
+        .await
+        .context("the metadata was copied, but not every blob it names is sound");
     target.close().await;
-    let bad = check.missing.len() + check.corrupt.len();
-    if bad > 0 {
-        anyhow::bail!(
-            "{bad} blobs failed verification; the metadata was copied, but the blob store does not match it"
-        );
-    }
-    Ok(())
+    result
 }

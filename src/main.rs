@@ -97,6 +97,10 @@ async fn run(command: Command) -> anyhow::Result<()> {
         } => orchesis::copy_store::run(&store_args, &copy).await,
         Command::Admin {
             store: store_args,
+            command: AdminCommand::VerifyBlobs,
+        } => orchesis::copy_store::verify(&store_args).await,
+        Command::Admin {
+            store: store_args,
             command: AdminCommand::Token { command },
         } => {
             let store = orchesis::open_store(&store_args).await?;

@@ -284,6 +284,14 @@ async fn sqlite_archive_moves_to_postgres_and_back() {
     assert_eq!(back_store.row_counts().await.unwrap(), after_first);
     back_store.close().await;
 
+    // verify-blobs alone checks the archive in place.
+    let (ok, out, err) = orchesis(&["admin", "--data-dir", d, "verify-blobs"]);
+    assert!(ok, "{out}\n{err}");
+    assert!(
+        out.contains("blobs: 1 ok (200000 bytes), 0 missing, 0 corrupt"),
+        "{out}"
+    );
+
     // A blob whose bytes changed on disk fails the check (exit code non-zero), naming it.
     let blob_path = dir
         .join("blobs/sha256")
@@ -308,6 +316,8 @@ async fn sqlite_archive_moves_to_postgres_and_back() {
     assert!(out.contains(&format!("corrupt  {sha}")), "{out}");
     assert!(out.contains("0 ok") && out.contains("1 corrupt"), "{out}");
     assert!(err.contains("1 blobs failed verification"), "{err}");
+    let (ok, out, _) = orchesis(&["admin", "--data-dir", d, "verify-blobs"]);
+    assert!(!ok && out.contains("1 corrupt"), "{out}");
     std::fs::remove_file(&blob_path).unwrap();
     let db3 = ScratchDb::create(&pg).await.unwrap();
     let (ok, out, _) = orchesis(&[
