@@ -80,11 +80,14 @@ pub async fn serve(
         state.job_wake.clone(),
         stop_rx.clone(),
     ));
-    let webhooks = tokio::spawn(webhook::run_sender(
-        state.store.clone(),
-        state.settings.webhooks.clone(),
-        stop_rx,
-    ));
+    let webhooks = {
+        let (store, config) = (state.store.clone(), state.settings.webhooks.clone());
+        tokio::spawn(async move {
+            if let Err(e) = webhook::run_sender(store, config, stop_rx).await {
+                tracing::error!(error = %e, "the webhook sender stopped; webhooks are not sent");
+            }
+        })
+    };
     let sweeper = {
         let state = state.clone();
         tokio::spawn(async move {
@@ -106,10 +109,7 @@ pub async fn serve(
     sweeper.abort();
     let _ = stop_tx.send(true);
     let _ = workers.await;
-    match webhooks.await {
-        Ok(Err(e)) => tracing::error!(error = %e, "the webhook sender stopped"),
-        Ok(Ok(())) | Err(_) => {}
-    }
+    let _ = webhooks.await;
     store.close().await;
     result.context("serving HTTP")
 }
