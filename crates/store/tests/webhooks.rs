@@ -125,7 +125,7 @@ async fn every_job_end_writes_one_event(store: Store) {
         Some(JobState::Failed)
     );
     want.push((j.id, "job.failed".to_owned()));
-    let j = store
+    let retried = store
         .enqueue(
             "t",
             NewJob {
@@ -136,6 +136,7 @@ async fn every_job_end_writes_one_event(store: Store) {
         .await
         .unwrap();
     let c = store.claim("w", 60_000).await.unwrap().unwrap();
+    assert_eq!(c.id, retried.id);
     assert_eq!(
         store.fail(c.id, "w", "again", 0.5, true).await.unwrap(),
         Some(JobState::Queued)
