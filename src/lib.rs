@@ -3,11 +3,13 @@
 
 pub mod bench;
 pub mod config;
+pub mod copy_store;
 pub mod export;
 pub mod http;
 pub mod metrics;
 pub mod motion_cli;
 pub mod state;
+pub mod webhook;
 pub mod worker;
 
 use std::future::Future;
@@ -94,7 +96,7 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
 
 /// Serves `state` on `listener` with `pool` workers until `shutdown` resolves, then finishes
 /// requests in flight and lets running jobs finish (within the pool's grace period). Also
-/// sweeps expired uploads every minute.
+/// sweeps expired uploads every minute and sends webhook events from the outbox.
 pub async fn serve(
     state: AppState,
     listener: TcpListener,
@@ -108,8 +110,16 @@ pub async fn serve(
         state.store.clone(),
         pool,
         state.job_wake.clone(),
-        stop_rx,
+        stop_rx.clone(),
     ));
+    let webhooks = {
+        let (store, config) = (state.store.clone(), state.settings.webhooks.clone());
+        tokio::spawn(async move {
+            if let Err(e) = webhook::run_sender(store, config, stop_rx).await {
+                tracing::error!(error = %e, "the webhook sender stopped; webhooks are not sent");
+            }
+        })
+    };
     let sweeper = {
         let state = state.clone();
         tokio::spawn(async move {
@@ -131,6 +141,7 @@ pub async fn serve(
     sweeper.abort();
     let _ = stop_tx.send(true);
     let _ = workers.await;
+    let _ = webhooks.await;
     store.close().await;
     result.context("serving HTTP")
 }

@@ -200,6 +200,12 @@ fn calibration(
     let cams = formats::calibration::read_any(&bytes[..], name)
         .or_else(|_| formats::calibration::read_any(&bytes[..], &asset.data.name))
         .map_err(|e| JobError::Permanent(format!("{}: {e}", asset.data.name)))?;
+    if cams.is_empty() {
+        return Err(JobError::Permanent(format!(
+            "{}: no camera in this calibration file",
+            asset.data.name
+        )));
+    }
     let records: Vec<CameraData> = cams
         .iter()
         .map(|c| camera_data(asset.data.take_id, c))

@@ -372,5 +372,20 @@ async fn calibration_upload_creates_and_updates_cameras() {
         job["last_error"].as_str().unwrap().contains("broken.toml"),
         "{job}"
     );
+    // A file with no camera in it is not a calibration.
+    let empty = put(
+        &server,
+        &take,
+        "empty.toml",
+        "calibration",
+        b"[cam_01]\n".to_vec(),
+    )
+    .await;
+    let job = import_job(&server, empty["id"].as_str().unwrap()).await;
+    assert_eq!(job["state"], "failed", "{job}");
+    assert!(
+        job["last_error"].as_str().unwrap().contains("no camera"),
+        "{job}"
+    );
     server.stop().await;
 }
