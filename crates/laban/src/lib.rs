@@ -29,6 +29,7 @@
 //! milliseconds are exact. `frames[]` is the per-frame track before segmentation.
 
 pub mod notate;
+pub mod query;
 
 mod score;
 
