@@ -376,7 +376,7 @@ struct Mark {
 /// ankle height of the take; at a keyframe the legs with weight go in the support columns (direction
 /// from the travel of the hips since the previous keyframe, level from knee bend and ankle lift), the
 /// others in the leg gesture columns. A run of at least 3 frames where neither foot carries weight is a
-/// jump; a change of the hips' facing of 22.5° or more between keyframes is a turn.
+/// jump; a run of frames in which the hips' facing turns by 22.5° or more is a turn.
 pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateError> {
     check_options(options)?;
     let layout = Layout::resolve(motion, options.naming)?;
@@ -579,7 +579,7 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
             .then_with(|| column_rank(a.part).cmp(&column_rank(b.part)))
     });
 
-    let turns = turns(&yaw_deg, &keyframes, &grid, &t_ms);
+    let turns = turns(&yaw_deg, motion.fps, &grid, &t_ms);
     let jumps = match &contact {
         Some(c) => jumps(c, &grid, &t_ms),
         None => Vec::new(),
@@ -968,13 +968,9 @@ fn support_symbols(
     out
 }
 
-/// Turns: a change of facing of 22.5° or more between consecutive keyframes, in eighths.
-fn turns(
-    yaw_deg: &[f64],
-    keyframes: &[usize],
-    grid: &Grid,
-    t_ms: &dyn Fn(usize) -> f64,
-) -> Vec<Turn> {
+/// Turns: runs of frames in which the facing turns faster than 20°/s (rate over ±2 frames), whose
+/// total change is 22.5° or more; the amount is rounded to eighths.
+fn turns(yaw_deg: &[f64], fps: f64, grid: &Grid, t_ms: &dyn Fn(usize) -> f64) -> Vec<Turn> {
     // Unwrap the facing so that a turn through ±180° is measured in full.
     let mut unwrapped = Vec::with_capacity(yaw_deg.len());
     let mut acc = 0.0;
@@ -986,12 +982,27 @@ fn turns(
         }
         unwrapped.push(acc);
     }
+    let n = unwrapped.len();
+    const RATE_DEG_S: f64 = 20.0;
+    let turning = |f: usize| {
+        let (a, b) = (f.saturating_sub(2), (f + 2).min(n - 1));
+        b > a && ((unwrapped[b] - unwrapped[a]) / (b - a) as f64 * fps).abs() > RATE_DEG_S
+    };
     let mut out = Vec::new();
-    for w in keyframes.windows(2) {
-        let (a, b) = (w[0], w[1]);
+    let mut f = 0;
+    while f < n {
+        if !turning(f) {
+            f += 1;
+            continue;
+        }
+        let start = f;
+        while f < n && turning(f) {
+            f += 1;
+        }
+        let (a, b) = (start, f - 1);
         let delta = unwrapped[b] - unwrapped[a];
         let eighths = (delta.abs() / 45.0).round();
-        if eighths < 1.0 {
+        if delta.abs() < 22.5 || eighths < 1.0 {
             continue;
         }
         // Distance from the rounding border, relative to half an eighth.
