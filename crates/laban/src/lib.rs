@@ -30,6 +30,7 @@
 
 pub mod notate;
 pub mod query;
+mod svg;
 
 mod score;
 
@@ -38,3 +39,4 @@ pub use score::{
     Direction, FrameSample, Jump, Keyframe, Level, Meter, Part, Pose, Rotation, SCORE_VERSION,
     Score, ScoreError, Symbol, SymbolKind, Tempo, TempoSource, Turn,
 };
+pub use svg::render_svg;
