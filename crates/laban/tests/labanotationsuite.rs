@@ -168,7 +168,7 @@ fn agrees_with_labanotationsuite() {
     let opts = NotateOptions::default();
     let mut all = Vec::new();
     let (mut kf_hits, mut kf_total) = (0usize, 0usize);
-    let (mut label_hits, mut label_total) = (0usize, 0usize);
+    let (mut label_hits, mut label_total, mut exact_label_hits) = (0usize, 0usize, 0usize);
     println!(
         "per-frame track (rule alone) against naive.json; symbols with {}° hysteresis against total.json",
         opts.hysteresis_deg
@@ -177,6 +177,12 @@ fn agrees_with_labanotationsuite() {
         let csv = std::fs::read(dir.join(format!("{name}.csv"))).unwrap();
         let motion = load_gap_filled(&csv);
         let score = notate(&motion, &opts).unwrap();
+        // The same without hysteresis, to tell its effect on the symbols apart.
+        let exact = NotateOptions {
+            hysteresis_deg: 0.0,
+            ..opts.clone()
+        };
+        let score_exact = notate(&motion, &exact).unwrap();
         let naive = entries(&dir.join(format!("{name}.naive.json")), name);
         assert_eq!(
             naive.len(),
@@ -210,6 +216,9 @@ fn agrees_with_labanotationsuite() {
                     label_total += 1;
                     if symbol_pose(&score, *part, k as usize) == Some(poses[s]) {
                         label_hits += 1;
+                    }
+                    if symbol_pose(&score_exact, *part, k as usize) == Some(poses[s]) {
+                        exact_label_hits += 1;
                     }
                 }
             }
@@ -255,6 +264,10 @@ fn agrees_with_labanotationsuite() {
     println!(
         "symbols at shared keyframes equal to total.json: {label_hits}/{label_total} = {:.1} %",
         100.0 * labels
+    );
+    println!(
+        "the same without hysteresis: {exact_label_hits}/{label_total} = {:.1} %",
+        100.0 * exact_label_hits as f64 / label_total as f64
     );
     // The track applies LabanotationSuite's rule to the same interpolated samples, so it must agree on
     // every frame; a single differing frame means the rule or the loader drifted.
