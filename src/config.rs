@@ -45,6 +45,34 @@ pub enum Command {
         #[command(subcommand)]
         command: MotionCommand,
     },
+    /// Labanotation without a server: notate a motion, render a score.
+    Laban {
+        #[command(subcommand)]
+        command: LabanCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum LabanCommand {
+    /// Write a motion (motion JSON or any readable mocap file) down as a Labanotation score JSON.
+    Notate {
+        /// The motion to notate.
+        file: PathBuf,
+        /// Where to write the score JSON.
+        #[arg(long)]
+        out: PathBuf,
+        /// Tempo in beats per minute; estimated from the movement by default.
+        #[arg(long)]
+        tempo: Option<f64>,
+    },
+    /// Draw a score JSON as an SVG staff (read bottom to top).
+    Render {
+        /// The score JSON.
+        file: PathBuf,
+        /// Where to write the SVG.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Debug, Subcommand)]

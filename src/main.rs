@@ -22,6 +22,7 @@ fn main() -> anyhow::Result<()> {
     }
     let command = match cli.command {
         Command::Motion { command } => return orchesis::motion_cli::run(command),
+        Command::Laban { command } => return orchesis::motion_cli::laban(command),
         other => other,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
@@ -142,7 +143,7 @@ async fn run(command: Command) -> anyhow::Result<()> {
             store.close().await;
             Ok(())
         }
-        Command::Bench(_) | Command::Motion { .. } => {
+        Command::Bench(_) | Command::Motion { .. } | Command::Laban { .. } => {
             unreachable!("handled before the runtime starts")
         }
     }

@@ -1,4 +1,5 @@
-//! `orchesis motion import|export|info`: the format readers and writers without a server.
+//! `orchesis motion import|export|info` and `orchesis laban notate|render`: the format readers and
+//! writers, and Labanotation, without a server.
 
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
@@ -8,7 +9,7 @@ use anyhow::Context;
 use formats::{Imported, MocapFormat};
 use motion::{Motion, MotionData};
 
-use crate::config::MotionCommand;
+use crate::config::{LabanCommand, MotionCommand};
 use crate::export::ExportFormat;
 
 /// Reads a mocap file, choosing the reader from `format`, the file name or the first bytes.
@@ -129,6 +130,56 @@ pub fn run(command: MotionCommand) -> anyhow::Result<()> {
                     println!("warning:   {w}");
                 }
             }
+        }
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `out` through a temporary file beside it.
+fn write_bytes(out: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = match out.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
+    std::io::Write::write_all(&mut tmp, bytes)?;
+    tmp.persist(out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
+pub fn laban(command: LabanCommand) -> anyhow::Result<()> {
+    match command {
+        LabanCommand::Notate { file, out, tempo } => {
+            if let Some(t) = tempo
+                && !(t.is_finite() && (20.0..=400.0).contains(&t))
+            {
+                anyhow::bail!("--tempo must be between 20 and 400 beats per minute, got {t}");
+            }
+            let (_, imported) = read_file(&file, None)?;
+            let options = laban::NotateOptions {
+                tempo_bpm: tempo,
+                ..Default::default()
+            };
+            let score = laban::notate(&imported.motion, &options)
+                .with_context(|| format!("notating {}", file.display()))?;
+            write_bytes(&out, score.to_json().as_bytes())?;
+            println!(
+                "notated {}: {} symbols, {} frames -> {}",
+                file.display(),
+                score.symbols.len(),
+                score.frames.len(),
+                out.display()
+            );
+        }
+        LabanCommand::Render { file, out } => {
+            let text = std::fs::read_to_string(&file)
+                .with_context(|| format!("reading {}", file.display()))?;
+            let score = laban::Score::from_json(&text)
+                .with_context(|| format!("reading {} as a score", file.display()))?;
+            write_bytes(&out, laban::render_svg(&score).as_bytes())?;
+            println!("rendered {} -> {}", file.display(), out.display());
         }
     }
     Ok(())

@@ -17,6 +17,8 @@ CREATE TABLE motions (
     sha256      TEXT NOT NULL REFERENCES blobs(sha256),
     size        INTEGER NOT NULL,
     warnings    TEXT NOT NULL,
+    -- The Labanotation score of the motion (score JSON blob), once a notate job has made it.
+    score_sha256 TEXT REFERENCES blobs(sha256),
     version     INTEGER NOT NULL,
     created_ms  INTEGER NOT NULL,
     updated_ms  INTEGER NOT NULL

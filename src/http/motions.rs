@@ -29,6 +29,73 @@ pub fn routes() -> Router<AppState> {
     Router::new()
         .route("/api/v1/motions", get(super::resources::list::<MotionInfo>))
         .route("/api/v1/motions/{id}", get(read).delete(delete))
+        .route("/api/v1/motions/{id}/{file}", get(score))
+}
+
+/// `GET /api/v1/motions/{id}/score.json` (or `/score`): the motion's Labanotation score JSON;
+/// `…/score.svg`: the staff drawn as SVG. 404 until the motion's notate job has run.
+async fn score(
+    State(state): State<AppState>,
+    _: Read,
+    Path((id, file)): Path<(String, String)>,
+) -> ApiResult<Response> {
+    let id = Uuid::parse_str(&id).map_err(|_| {
+        ApiError::bad_request(
+            "invalid-path",
+            format!("`{id}` is not a motion id (a UUID)"),
+        )
+    })?;
+    let svg = match file.as_str() {
+        "score" | "score.json" => false,
+        "score.svg" => true,
+        other => {
+            return Err(ApiError::not_found(format!(
+                "a motion has `score`, `score.json` and `score.svg`, not `{other}`"
+            )));
+        }
+    };
+    let record = state.store.get::<MotionInfo>(id).await?;
+    let Some(sha) = record.data.score_sha256.clone() else {
+        return Err(ApiError::not_found(format!(
+            "motion {id} has no Labanotation score yet (its notate job has not finished)"
+        )));
+    };
+    let digest = Sha256Digest::from_hex(&sha).map_err(|e| ApiError::internal("score digest", e))?;
+    let (reader, len) = state.blobs.open(&digest).await.map_err(blob_error)?;
+    let mut response = if svg {
+        let mut text = String::new();
+        tokio::io::AsyncReadExt::read_to_string(&mut { reader }, &mut text)
+            .await
+            .map_err(|e| ApiError::internal("reading a score", e))?;
+        let score = laban::Score::from_json(&text)
+            .map_err(|e| ApiError::internal("reading a stored score", e))?;
+        let svg = tokio::task::spawn_blocking(move || laban::render_svg(&score))
+            .await
+            .map_err(|e| ApiError::internal("rendering a score", e))?;
+        let mut r = svg.into_response();
+        r.headers_mut().insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("image/svg+xml"),
+        );
+        r
+    } else {
+        let mut r = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(
+            reader,
+            256 * 1024,
+        ))
+        .into_response();
+        let h = r.headers_mut();
+        h.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
+        h.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        );
+        r
+    };
+    if let Ok(v) = HeaderValue::from_str(&format!("\"{sha}{}\"", if svg { "-svg" } else { "" })) {
+        response.headers_mut().insert(header::ETAG, v);
+    }
+    Ok(response)
 }
 
 /// Splits `{id}` or `{id}.{suffix}` into the id and the export format the suffix names.

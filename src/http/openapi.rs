@@ -508,6 +508,32 @@ fn build() -> OpenApi {
             .response("406", problem_response("The motion cannot be written in that format (e.g. marker positions as BVH)")),
     );
     paths.add_path_operation(
+        "/api/v1/motions/{id}/{file}",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("motions")
+            .operation_id(Some("get_motion_score"))
+            .summary(Some("The motion's Labanotation score: `file` is `score.json` (or `score`) or `score.svg`".to_owned()))
+            .parameter(id_param("motion"))
+            .parameter(
+                ParameterBuilder::new()
+                    .name("file")
+                    .parameter_in(ParameterIn::Path)
+                    .required(Required::True)
+                    .description(Some("`score`, `score.json` or `score.svg`"))
+                    .schema(Some(ObjectBuilder::new().schema_type(Type::String))),
+            )
+            .response(
+                "200",
+                ResponseBuilder::new()
+                    .description("The score JSON, or the staff as SVG")
+                    .content("application/json", ContentBuilder::new().build())
+                    .content("image/svg+xml", ContentBuilder::new().build())
+                    .build(),
+            )
+            .response("404", problem_response("No such motion, or no score yet")),
+    );
+    paths.add_path_operation(
         "/api/v1/motions/{id}",
         vec![HttpMethod::Delete],
         OperationBuilder::new()

@@ -28,7 +28,7 @@ struct Params {
     format: Option<String>,
 }
 
-fn store_error(e: StoreError) -> JobError {
+pub(super) fn store_error(e: StoreError) -> JobError {
     match e {
         StoreError::NotFound { .. } | StoreError::Invalid(_) => JobError::Permanent(e.to_string()),
         other => JobError::Retryable(other.to_string()),
@@ -137,10 +137,17 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
                     size: info.len as i64,
                     warnings: imported.warnings.clone(),
                     source_key: job.result_key.clone(),
+                    score_sha256: None,
                 },
             ),
         )
         .map_err(store_error)?;
+    // Every stored motion is written down as a Labanotation score next.
+    rt.block_on(env.store.enqueue(
+        &format!("job:{}", job.id),
+        store::jobs::notate_job(record.id, record.data.take_id, &record.data.sha256),
+    ))
+    .map_err(store_error)?;
     ctx.report(3, 3, "done");
     Ok(serde_json::json!({
         "motion_id": record.id,

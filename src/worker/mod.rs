@@ -7,6 +7,7 @@
 
 mod import;
 mod noop;
+mod notate;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -77,7 +78,8 @@ fn execute(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
     match job.kind {
         JobKind::Noop => noop::run(&job.params, ctx),
         JobKind::Import => import::run(job, ctx, env),
-        JobKind::Estimate | JobKind::Notate | JobKind::Export => Err(JobError::Permanent(format!(
+        JobKind::Notate => notate::run(job, ctx, env),
+        JobKind::Estimate | JobKind::Export => Err(JobError::Permanent(format!(
             "job kind `{}` is not available in this version of Orchesis",
             job.kind
         ))),

@@ -135,6 +135,11 @@ async fn every_route_checks_its_scope() {
             format!("/api/v1/motions/{missing}"),
             Need::Admin,
         ),
+        (
+            Method::GET,
+            format!("/api/v1/motions/{missing}/score.svg"),
+            Need::Read,
+        ),
     ]);
 
     let read = server.token(&["read"]).await;

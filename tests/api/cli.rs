@@ -272,3 +272,55 @@ fn motion_import_info_export() {
     ]);
     assert!(!ok && err.contains("unknown export format"), "{err}");
 }
+
+/// `orchesis laban notate|render` on a real Kinect recording from LabanotationSuite.
+#[test]
+fn laban_notate_and_render() {
+    let csv = std::path::Path::new("../shared/data/labanotationsuite/Ges01_wavehand.csv");
+    if !csv.exists() {
+        eprintln!("skipped: {} is missing", csv.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let (ok, out, err) = run(&[
+        "laban",
+        "notate",
+        csv.to_str().unwrap(),
+        "--out",
+        &p("s.json"),
+        "--tempo",
+        "90",
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.contains("symbols"), "{out}");
+    let score: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("s.json")).unwrap()).unwrap();
+    assert!(!score["symbols"].as_array().unwrap().is_empty());
+    assert!(score["frames"].as_array().unwrap().len() > 100);
+    let (ok, _, err) = run(&["laban", "render", &p("s.json"), "--out", &p("s.svg")]);
+    assert!(ok, "{err}");
+    assert!(
+        std::fs::read_to_string(p("s.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
+    let (ok, _, err) = run(&[
+        "laban",
+        "notate",
+        csv.to_str().unwrap(),
+        "--out",
+        &p("x.json"),
+        "--tempo",
+        "0",
+    ]);
+    assert!(!ok && err.contains("--tempo"), "{err}");
+    let (ok, _, err) = run(&[
+        "laban",
+        "render",
+        csv.to_str().unwrap(),
+        "--out",
+        &p("x.svg"),
+    ]);
+    assert!(!ok && err.contains("as a score"), "{err}");
+}

@@ -180,6 +180,43 @@ async fn upload_imports_and_exports(backend: Backend) {
     assert_eq!(per_topic["/skeleton/transforms"], 240);
     assert_eq!(per_topic["/skeleton/scene"], 240);
 
+    // The import enqueued the motion's notation; its score is served as JSON and SVG.
+    let mut notated = Value::Null;
+    for _ in 0..400 {
+        let (_, jobs) = server
+            .get_json(
+                &format!("/api/v1/jobs?kind=notate&take={take}"),
+                &server.admin,
+            )
+            .await;
+        notated = jobs[0].clone();
+        if ["succeeded", "failed", "dead"].contains(&notated["state"].as_str().unwrap_or("")) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(notated["state"], "succeeded", "{notated}");
+    let (s, score) = server
+        .get_json(&format!("/api/v1/motions/{id}/score.json"), &server.admin)
+        .await;
+    assert_eq!(s, 200, "{score}");
+    assert_eq!(score["frames"].as_array().unwrap().len(), 240);
+    assert!(!score["symbols"].as_array().unwrap().is_empty(), "{score}");
+    let r = server
+        .client
+        .get(server.url(&format!("/api/v1/motions/{id}/score.svg")))
+        .bearer_auth(&server.admin)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "image/svg+xml");
+    assert!(r.text().await.unwrap().contains("<svg"));
+    let (s, body) = server
+        .get_json(&format!("/api/v1/motions/{id}/score.pdf"), &server.admin)
+        .await;
+    assert_eq!((s, body["code"].as_str()), (404, Some("not-found")));
+
     // Importing again with the same parameters replaces the motion rather than adding one.
     let (s, again) = server
         .post_json(

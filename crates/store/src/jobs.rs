@@ -230,6 +230,19 @@ pub fn import_job(asset: Uuid, take: Uuid, sha256: &str) -> NewJob {
     job
 }
 
+/// Version of Labanotation generation; part of the notate job's result key.
+pub const NOTATE_ALGORITHM_VERSION: u32 = 1;
+
+/// The `notate` job that writes motion `motion` (motion JSON `sha256`) down as a Labanotation
+/// score. The import enqueues it for every motion it stores.
+pub fn notate_job(motion: Uuid, take: Uuid, sha256: &str) -> NewJob {
+    let mut job = NewJob::new(JobKind::Notate, serde_json::json!({ "motion": motion }));
+    job.inputs = vec![sha256.to_owned()];
+    job.algorithm_version = NOTATE_ALGORITHM_VERSION;
+    job.take = Some(take);
+    job
+}
+
 impl Store {
     /// Adds a job to the queue.
     pub async fn enqueue(&self, actor: &str, new: NewJob) -> Result<Job, StoreError> {

@@ -900,6 +900,9 @@ pub struct MotionInfo {
     pub warnings: Vec<String>,
     /// Result key of the job that made it: a re-run replaces this record, never adds one.
     pub source_key: String,
+    /// SHA-256 of the motion's Labanotation score (score JSON blob), once a notate job made it.
+    #[serde(default)]
+    pub score_sha256: Option<String>,
 }
 
 impl Entity for MotionInfo {
@@ -919,7 +922,8 @@ impl Entity for MotionInfo {
         sha256,
         size,
         warnings,
-        source_key
+        source_key,
+        score_sha256
     );
 
     fn references(&self) -> Vec<Reference> {
