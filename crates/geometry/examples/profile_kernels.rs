@@ -1,5 +1,6 @@
 //! Runs one kernel in a loop for profiling (`perf record`): `cargo run --release -p geometry --example
-//! profile_kernels -- edt|fps|kd|eigs [reps]`.
+//! profile_kernels -- edt|edt640|edt1080|fps|kd|eigs [reps]`. `edt640` and `edt1080` time the bench's blob
+//! silhouette at 640×480 and 1920×1080 and print the median per call.
 
 use std::time::Instant;
 
@@ -26,6 +27,34 @@ fn main() -> Result<(), geometry::GeometryError> {
             }
         })
         .collect();
+    if let Some((w, h)) = match which {
+        "edt640" | "edt640raw" => Some((640, 480)),
+        "edt1080" | "edt1080raw" => Some((1920, 1080)),
+        _ => None,
+    } {
+        // `…raw` reads the peer script's own image (raw bytes, row-major) from EDT_IMAGE, to check that
+        // the silhouette's pixels, which differ from ours, do not move the timing.
+        let img = if which.ends_with("raw") {
+            let path = std::env::var("EDT_IMAGE").unwrap_or_default();
+            std::fs::read(&path).unwrap_or_else(|e| panic!("reading EDT_IMAGE={path}: {e}"))
+        } else {
+            blob_silhouette(w, h)
+        };
+        let mut ms = Vec::with_capacity(reps);
+        DistanceField::from_zero_pixels(&img, w, h)?;
+        for _ in 0..reps {
+            let t0 = Instant::now();
+            std::hint::black_box(DistanceField::from_zero_pixels(&img, w, h)?);
+            ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        ms.sort_by(f64::total_cmp);
+        println!(
+            "{which}: median {:.3} ms, min {:.3} ms over {reps} calls",
+            ms[reps / 2],
+            ms[0]
+        );
+        return Ok(());
+    }
     let start = Instant::now();
     for _ in 0..reps {
         match which {
@@ -106,4 +135,37 @@ fn main() -> Result<(), geometry::GeometryError> {
         start.elapsed().as_secs_f64() * 1e3 / reps as f64
     );
     Ok(())
+}
+
+/// The blob silhouette of `src/bench/geometry.rs` (kept in step with it by hand): fourteen filled rotated
+/// ellipses, 0 on the blob and 255 elsewhere.
+fn blob_silhouette(w: usize, h: usize) -> Vec<u8> {
+    let mut img = vec![255u8; w * h];
+    let mut rng = SplitMix64::new(7);
+    let (wf, hf) = (w as f64, h as f64);
+    for _ in 0..14 {
+        let (cx, cy) = (
+            (rng.uniform(0.3, 0.7) * wf).floor(),
+            (rng.uniform(0.15, 0.85) * hf).floor(),
+        );
+        let (ax, ay) = (
+            (rng.uniform(0.02, 0.08) * wf).floor().max(1.0),
+            (rng.uniform(0.05, 0.2) * hf).floor().max(1.0),
+        );
+        let angle = rng.uniform(0.0, 180.0).to_radians();
+        let (s, c) = angle.sin_cos();
+        let r = ax.max(ay);
+        let (y0, y1) = ((cy - r).max(0.0) as usize, ((cy + r) as usize).min(h - 1));
+        let (x0, x1) = ((cx - r).max(0.0) as usize, ((cx + r) as usize).min(w - 1));
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+                let (u, v) = ((dx * c + dy * s) / ax, (-dx * s + dy * c) / ay);
+                if u * u + v * v <= 1.0 {
+                    img[y * w + x] = 0;
+                }
+            }
+        }
+    }
+    img
 }
