@@ -7,9 +7,16 @@
 //! `queued` (its worker is presumed dead); after `max_attempts` it is `dead`, keeping its
 //! last error. Results are keyed by (kind, input hashes, parameters, algorithm version), so a
 //! re-run writes the same result row again rather than a second one.
+//!
+//! Wake-ups: whenever a job becomes runnable now (enqueue, lease expiry, release at
+//! shutdown) the store wakes this process's idle workers through [`Store::job_wake`], and on
+//! PostgreSQL also sends `NOTIFY orchesis_jobs` in the same transaction, which other
+//! processes hear through [`JobListener`]. Both are hints: workers poll as well, so a lost
+//! wake-up delays a job, never loses it.
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -68,6 +75,27 @@ macro_rules! text_enum {
         }
     };
 }
+impl JobKind {
+    pub const ALL: [JobKind; 5] = [
+        JobKind::Import,
+        JobKind::Estimate,
+        JobKind::Notate,
+        JobKind::Export,
+        JobKind::Noop,
+    ];
+}
+
+impl JobState {
+    pub const ALL: [JobState; 6] = [
+        JobState::Queued,
+        JobState::Running,
+        JobState::Succeeded,
+        JobState::Failed,
+        JobState::Dead,
+        JobState::Cancelled,
+    ];
+}
+
 text_enum!(JobKind { Import => "import", Estimate => "estimate", Notate => "notate", Export => "export", Noop => "noop" });
 text_enum!(JobState {
     Queued => "queued", Running => "running", Succeeded => "succeeded", Failed => "failed", Dead => "dead",
@@ -199,38 +227,156 @@ pub fn backoff_delay_ms(attempt: i64, base_ms: i64, max_ms: i64, unit_random: f6
 pub const BACKOFF_BASE_MS: i64 = 1_000;
 pub const BACKOFF_MAX_MS: i64 = 10 * 60_000;
 
+/// The PostgreSQL channel on which the store announces runnable jobs.
+const JOBS_CHANNEL: &str = "orchesis_jobs";
+
+/// How many jobs one [`Store::enqueue_many`] call takes (one transaction; the bound keeps
+/// the transaction short).
+pub const ENQUEUE_BATCH_MAX: usize = 1000;
+
+/// Where a result row came from, and when it was first and last written. A row written
+/// twice (`updated_at > created_at`) means a job's result was reported by two runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ResultMeta {
+    pub job_id: Uuid,
+    pub created_at: Timestamp,
+    pub updated_at: Timestamp,
+}
+
+/// Announcements of runnable jobs from other processes: PostgreSQL `LISTEN` on a
+/// connection of its own (not one of the pool's).
+pub struct JobListener {
+    inner: sqlx::postgres::PgListener,
+}
+
+impl fmt::Debug for JobListener {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("JobListener").finish_non_exhaustive()
+    }
+}
+
+impl JobListener {
+    /// Waits for the next announcement. `Ok(true)`: a job was announced; `Ok(false)`: the
+    /// connection was lost and has been re-established, so announcements may have been
+    /// missed meanwhile (look for work anyway). An error leaves the listener unusable:
+    /// drop it and make a new one.
+    pub async fn next(&mut self) -> Result<bool, StoreError> {
+        Ok(self.inner.try_recv().await?.is_some())
+    }
+}
+
+/// One row of `INSERT INTO jobs`, with its binds, for [`Store::enqueue`] and
+/// [`Store::enqueue_many`].
+async fn insert_job(
+    tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+    new: &NewJob,
+    now: i64,
+) -> Result<Job, StoreError> {
+    let row = sqlx::query(&format!(
+        "INSERT INTO jobs (id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
+         run_after_ms, progress_done, progress_total, created_ms, updated_ms) \
+         VALUES ($1, $2, $3, $4, $5, 'queued', $6, 0, $7, $8, 0, 0, $9, $10) RETURNING {JOB_COLUMNS}"
+    ))
+    .bind(Uuid::now_v7().to_string())
+    .bind(new.kind.to_string())
+    .bind(new.params.to_string())
+    .bind(serde_json::to_string(&new.inputs).unwrap_or_else(|_| "[]".into()))
+    .bind(new.result_key())
+    .bind(new.priority)
+    .bind(new.max_attempts)
+    .bind(now)
+    .bind(now)
+    .bind(now)
+    .fetch_one(&mut **tx)
+    .await?;
+    job_from_row(&row)
+}
+
 impl Store {
     /// Adds a job to the queue.
     pub async fn enqueue(&self, actor: &str, new: NewJob) -> Result<Job, StoreError> {
-        if new.max_attempts < 1 || new.max_attempts > 100 {
+        let mut jobs = self.enqueue_many(actor, std::slice::from_ref(&new)).await?;
+        jobs.pop()
+            .ok_or_else(|| corrupt("an insert returned no row"))
+    }
+
+    /// Adds jobs to the queue in one transaction (all or none), at most
+    /// [`ENQUEUE_BATCH_MAX`] at a time. One commit for many jobs is what makes bulk
+    /// submissions (an importer's, a benchmark's) cheap: on PostgreSQL a commit waits for
+    /// the WAL to reach the disk.
+    pub async fn enqueue_many(&self, actor: &str, new: &[NewJob]) -> Result<Vec<Job>, StoreError> {
+        if new.len() > ENQUEUE_BATCH_MAX {
             return Err(StoreError::invalid(
-                "/max_attempts",
-                "must be between 1 and 100",
+                "",
+                format!("at most {ENQUEUE_BATCH_MAX} jobs per batch"),
             ));
         }
-        let id = Uuid::now_v7();
+        if new.is_empty() {
+            return Ok(Vec::new());
+        }
+        // Checked before the transaction, so bad input never takes the write lock. A single
+        // job's errors point into the job itself, a batch's into its element.
+        for (i, n) in new.iter().enumerate() {
+            if n.max_attempts < 1 || n.max_attempts > 100 {
+                let path = if new.len() == 1 {
+                    "/max_attempts".to_owned()
+                } else {
+                    format!("/{i}/max_attempts")
+                };
+                return Err(StoreError::invalid(path, "must be between 1 and 100"));
+            }
+        }
         let now = now_ms();
         let mut tx = self.begin_write().await?;
-        sqlx::query(
-            "INSERT INTO jobs (id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
-             run_after_ms, progress_done, progress_total, created_ms, updated_ms) \
-             VALUES ($1, $2, $3, $4, $5, 'queued', $6, 0, $7, $8, 0, 0, $9, $10)",
-        )
-        .bind(id.to_string())
-        .bind(new.kind.to_string())
-        .bind(new.params.to_string())
-        .bind(serde_json::to_string(&new.inputs).unwrap_or_else(|_| "[]".into()))
-        .bind(new.result_key())
-        .bind(new.priority)
-        .bind(new.max_attempts)
-        .bind(now)
-        .bind(now)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
-        Self::audit(&mut tx, actor, "create", "job", &id.to_string()).await?;
+        let mut jobs = Vec::with_capacity(new.len());
+        for n in new {
+            let job = insert_job(&mut tx, n, now).await?;
+            Self::audit(&mut tx, actor, "create", "job", &job.id.to_string()).await?;
+            jobs.push(job);
+        }
+        self.announce(&mut tx).await?;
         tx.commit().await?;
-        self.get_job(id).await
+        self.wake_local(jobs.len());
+        Ok(jobs)
+    }
+
+    /// The handle this process's idle workers wait on; the store notifies it whenever a
+    /// job becomes runnable now. Clones of a `Store` share it.
+    pub fn job_wake(&self) -> Arc<tokio::sync::Notify> {
+        self.job_wake.clone()
+    }
+
+    /// Wakes up to `jobs` idle workers of this process (each `notify_one` wakes one waiter
+    /// or leaves one permit for the next worker to wait).
+    fn wake_local(&self, jobs: usize) {
+        for _ in 0..jobs.min(64) {
+            self.job_wake.notify_one();
+        }
+    }
+
+    /// On PostgreSQL, `NOTIFY`s the jobs channel inside `tx`; PostgreSQL delivers it when
+    /// (and only if) `tx` commits.
+    async fn announce(
+        &self,
+        tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+    ) -> Result<(), StoreError> {
+        if self.backend() == Backend::Postgres {
+            sqlx::query(&format!("NOTIFY {JOBS_CHANNEL}"))
+                .execute(&mut **tx)
+                .await?;
+        }
+        Ok(())
+    }
+
+    /// Listens for jobs announced by other processes (PostgreSQL; `None` on SQLite, where
+    /// every writer shares this machine and the poll is the cross-process fallback).
+    pub async fn listen_jobs(&self) -> Result<Option<JobListener>, StoreError> {
+        if self.backend() != Backend::Postgres {
+            return Ok(None);
+        }
+        let mut inner = sqlx::postgres::PgListener::connect(&self.url).await?;
+        inner.listen(JOBS_CHANNEL).await?;
+        Ok(Some(JobListener { inner }))
     }
 
     pub async fn get_job(&self, id: Uuid) -> Result<Job, StoreError> {
@@ -278,16 +424,23 @@ impl Store {
              WHERE state = 'queued' AND id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
              ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
         );
-        let mut tx = self.begin_write().await?;
-        let row = sqlx::query(&sql)
+        let query = sqlx::query(&sql)
             .bind(owner)
             .bind(now + lease_ms)
             .bind(now)
             .bind(now)
-            .bind(now)
-            .fetch_optional(&mut *tx)
-            .await?;
-        tx.commit().await?;
+            .bind(now);
+        let row = match self.backend() {
+            // One statement is its own transaction: no BEGIN/COMMIT round trips.
+            Backend::Postgres => query.fetch_optional(self.pool()).await?,
+            // SQLite needs the write lock before the statement reads (see `begin_write`).
+            Backend::Sqlite => {
+                let mut tx = self.begin_write().await?;
+                let row = query.fetch_optional(&mut *tx).await?;
+                tx.commit().await?;
+                row
+            }
+        };
         row.as_ref().map(job_from_row).transpose()
     }
 
@@ -336,29 +489,27 @@ impl Store {
     ) -> Result<bool, StoreError> {
         let now = now_ms();
         let mut tx = self.begin_write().await?;
-        let row: Option<(String, String)> =
-            sqlx::query_as("SELECT result_key, kind FROM jobs WHERE id = $1")
-                .bind(id.to_string())
-                .fetch_optional(&mut *tx)
-                .await?;
-        let Some((key, kind)) = row else {
+        // The result row takes its key and kind from the job row in the same statement.
+        // (SQLite parses `ON CONFLICT` after `INSERT … SELECT` as an upsert only when the
+        // SELECT has a WHERE clause, which this one has.)
+        let written = sqlx::query(
+            "INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
+             SELECT result_key, kind, id, $1, $2, $3 FROM jobs WHERE id = $4 \
+             ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, updated_ms = excluded.updated_ms",
+        )
+        .bind(result.to_string())
+        .bind(now)
+        .bind(now)
+        .bind(id.to_string())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if written == 0 {
             return Err(StoreError::NotFound {
                 entity: "job",
                 id: id.to_string(),
             });
-        };
-        sqlx::query(
-            "INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) VALUES ($1, $2, $3, $4, $5, $6) \
-             ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, updated_ms = excluded.updated_ms",
-        )
-        .bind(&key)
-        .bind(&kind)
-        .bind(id.to_string())
-        .bind(result.to_string())
-        .bind(now)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
+        }
         let n = sqlx::query(
             "UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
              finished_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
@@ -443,8 +594,37 @@ impl Store {
         .execute(&mut *tx)
         .await?
         .rows_affected();
+        if n > 0 {
+            self.announce(&mut tx).await?;
+        }
         tx.commit().await?;
+        self.wake_local(n as usize);
         Ok(n)
+    }
+
+    /// Gives a running job back to the queue because its worker is shutting down: runnable
+    /// at once, and the attempt it was on is not counted (it did not fail). Only the lease
+    /// holder can; returns whether it did.
+    pub async fn release(&self, id: Uuid, owner: &str) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET state = 'queued', attempts = attempts - 1, lease_owner = NULL, lease_expires_ms = NULL, \
+             run_after_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id.to_string())
+        .bind(owner)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if n > 0 {
+            self.announce(&mut tx).await?;
+        }
+        tx.commit().await?;
+        self.wake_local(n as usize);
+        Ok(n == 1)
     }
 
     /// Cancels a job that has not finished. A running job's worker learns of it at its next
@@ -485,6 +665,42 @@ impl Store {
                 .await?;
         data.map(|d| serde_json::from_str(&d).map_err(corrupt))
             .transpose()
+    }
+
+    /// Which job last wrote the result under `key`, and when it was first and last written.
+    pub async fn job_result_meta(&self, key: &str) -> Result<Option<ResultMeta>, StoreError> {
+        let row: Option<(String, i64, i64)> =
+            sqlx::query_as("SELECT job_id, created_ms, updated_ms FROM job_results WHERE key = $1")
+                .bind(key)
+                .fetch_optional(self.pool())
+                .await?;
+        row.map(|(job_id, created, updated)| {
+            Ok(ResultMeta {
+                job_id: Uuid::parse_str(&job_id).map_err(corrupt)?,
+                created_at: Timestamp(created),
+                updated_at: Timestamp(updated),
+            })
+        })
+        .transpose()
+    }
+
+    /// Number of jobs per (state, kind), for the queue-depth metric. Pairs without jobs
+    /// are absent.
+    pub async fn job_depth(&self) -> Result<Vec<(JobState, JobKind, i64)>, StoreError> {
+        let rows: Vec<(String, String, i64)> = sqlx::query_as(
+            "SELECT state, kind, COUNT(*) FROM jobs GROUP BY state, kind ORDER BY state, kind",
+        )
+        .fetch_all(self.pool())
+        .await?;
+        rows.into_iter()
+            .map(|(state, kind, n)| {
+                Ok((
+                    state.parse().map_err(corrupt)?,
+                    kind.parse().map_err(corrupt)?,
+                    n,
+                ))
+            })
+            .collect()
     }
 
     /// Number of jobs per state, and the number of result rows (for tests and metrics).

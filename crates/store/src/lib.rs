@@ -18,8 +18,11 @@ use std::path::Path;
 use std::str::FromStr;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
+use std::sync::Arc;
+
 use sqlx::any::{AnyConnectOptions, AnyPoolOptions};
 use sqlx::{AnyPool, Executor};
+use tokio::sync::Notify;
 
 pub use entity::{Entity, ListFilter, Page, Record};
 pub use error::{FieldError, StoreError};
@@ -34,10 +37,24 @@ pub enum Backend {
 }
 
 /// Handle to the metadata store; cheap to clone (a connection pool inside).
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct Store {
     pool: AnyPool,
     backend: Backend,
+    /// The URL connected to, kept for connections outside the pool (the job queue's
+    /// `LISTEN`). It may hold a password: never print it unredacted.
+    url: Arc<str>,
+    /// Wakes idle workers of this process when a job becomes runnable (see `jobs.rs`).
+    job_wake: Arc<Notify>,
+}
+
+impl std::fmt::Debug for Store {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Store")
+            .field("backend", &self.backend)
+            .field("url", &redact_url(&self.url))
+            .finish_non_exhaustive()
+    }
 }
 
 /// How long a SQLite connection waits for another writer (another process, e.g. an admin
@@ -100,7 +117,12 @@ impl Store {
             .map_err(|e| {
                 StoreError::Config(format!("cannot open database {}: {e}", redact_url(&url)))
             })?;
-        Ok(Self { pool, backend })
+        Ok(Self {
+            pool,
+            backend,
+            url: url.into(),
+            job_wake: Arc::new(Notify::new()),
+        })
     }
 
     /// Opens the SQLite database file at `path`.

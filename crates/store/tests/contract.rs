@@ -56,6 +56,10 @@ contract!(
     queue_retries_then_dead_letters,
     queue_cancel,
     queue_results_are_idempotent,
+    queue_release_returns_the_job_at_once,
+    queue_batches_are_all_or_nothing,
+    queue_wakes_local_workers,
+    queue_depth_and_result_meta,
 );
 
 fn session(title: &str) -> SessionData {
@@ -989,4 +993,236 @@ async fn queue_results_are_idempotent(store: Store) {
         .await
         .unwrap();
     assert_ne!(other.result_key, first.result_key);
+}
+
+async fn queue_release_returns_the_job_at_once(store: Store) {
+    let job = store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({"n": 1})))
+        .await
+        .unwrap();
+    let claimed = store.claim("stopping", 600_000).await.unwrap().unwrap();
+    assert_eq!((claimed.id, claimed.attempts), (job.id, 1));
+    // Only the lease holder can release.
+    assert!(!store.release(job.id, "someone-else").await.unwrap());
+    assert!(store.release(job.id, "stopping").await.unwrap());
+    let j = store.get_job(job.id).await.unwrap();
+    assert_eq!(j.state, JobState::Queued);
+    assert_eq!(j.attempts, 0, "a released attempt is not counted");
+    assert_eq!((j.lease_owner, j.lease_expires_at), (None, None));
+    assert!(j.last_error.is_none());
+    // Runnable at once, long before the 10-minute lease would have expired.
+    let again = store.claim("other", 60_000).await.unwrap().unwrap();
+    assert_eq!((again.id, again.attempts), (job.id, 1));
+    // The releasing worker can no longer touch it; a second release is a no-op.
+    assert!(!store.release(job.id, "stopping").await.unwrap());
+    assert!(
+        !store
+            .heartbeat(job.id, "stopping", 1000, &Progress::default())
+            .await
+            .unwrap()
+    );
+    assert!(
+        store
+            .complete(job.id, "other", &serde_json::json!(1))
+            .await
+            .unwrap()
+    );
+    assert!(
+        !store.release(job.id, "other").await.unwrap(),
+        "finished jobs stay finished"
+    );
+    assert_eq!(
+        store.get_job(job.id).await.unwrap().state,
+        JobState::Succeeded
+    );
+}
+
+async fn queue_batches_are_all_or_nothing(store: Store) {
+    let new = |i: usize| NewJob {
+        inputs: vec![format!("in-{i}")],
+        ..NewJob::new(JobKind::Noop, serde_json::json!({}))
+    };
+    let jobs = store
+        .enqueue_many("t", &(0..50).map(new).collect::<Vec<_>>())
+        .await
+        .unwrap();
+    assert_eq!(jobs.len(), 50);
+    let mut keys: Vec<_> = jobs.iter().map(|j| j.result_key.clone()).collect();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(keys.len(), 50, "distinct inputs, distinct result keys");
+    assert!(
+        jobs.iter()
+            .all(|j| j.state == JobState::Queued && j.attempts == 0)
+    );
+    // One bad job refuses the whole batch, naming the element.
+    let mut bad: Vec<_> = (50..53).map(new).collect();
+    bad[1].max_attempts = 0;
+    match store.enqueue_many("t", &bad).await {
+        Err(StoreError::Invalid(errors)) => assert_eq!(errors[0].path, "/1/max_attempts"),
+        other => panic!("expected invalid input, got {other:?}"),
+    }
+    let too_many: Vec<_> = (0..store::jobs::ENQUEUE_BATCH_MAX + 1).map(new).collect();
+    assert!(matches!(
+        store.enqueue_many("t", &too_many).await,
+        Err(StoreError::Invalid(_))
+    ));
+    assert!(store.enqueue_many("t", &[]).await.unwrap().is_empty());
+    let (states, _) = store.job_counts().await.unwrap();
+    assert_eq!(
+        states,
+        vec![(JobState::Queued, 50)],
+        "nothing of the refused batches"
+    );
+    // Each job of a batch is in the audit log like a single enqueue.
+    let audited = store
+        .audit_log(1000)
+        .await
+        .unwrap()
+        .into_iter()
+        .filter(|e| e.entity == "job" && e.action == "create")
+        .count();
+    assert_eq!(audited, 50);
+}
+
+async fn queue_wakes_local_workers(store: Store) {
+    let wake = store.job_wake();
+    let within = std::time::Duration::from_secs(2);
+    // Nothing is pending before anything happens.
+    assert!(
+        tokio::time::timeout(std::time::Duration::from_millis(100), wake.notified())
+            .await
+            .is_err()
+    );
+    // An enqueue wakes a waiting worker (a clone of the store shares the handle).
+    let waiter = tokio::spawn({
+        let wake = store.clone().job_wake();
+        async move { tokio::time::timeout(within, wake.notified()).await.is_ok() }
+    });
+    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    let job = store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({})))
+        .await
+        .unwrap();
+    assert!(waiter.await.unwrap(), "enqueue wakes");
+    // So do a lease expiry and a release, which make a job runnable now.
+    store.claim("w", 30).await.unwrap().unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(60)).await;
+    assert_eq!(store.requeue_expired().await.unwrap(), 1);
+    assert!(
+        tokio::time::timeout(within, wake.notified()).await.is_ok(),
+        "expiry wakes"
+    );
+    store.claim("w", 60_000).await.unwrap().unwrap();
+    assert!(store.release(job.id, "w").await.unwrap());
+    assert!(
+        tokio::time::timeout(within, wake.notified()).await.is_ok(),
+        "release wakes"
+    );
+}
+
+async fn queue_depth_and_result_meta(store: Store) {
+    assert!(store.job_depth().await.unwrap().is_empty());
+    let a = store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({"a": 1})))
+        .await
+        .unwrap();
+    store
+        .enqueue("t", NewJob::new(JobKind::Noop, serde_json::json!({"a": 2})))
+        .await
+        .unwrap();
+    store
+        .enqueue("t", NewJob::new(JobKind::Export, serde_json::json!({})))
+        .await
+        .unwrap();
+    let claimed = store.claim("w", 60_000).await.unwrap().unwrap();
+    assert_eq!(claimed.id, a.id);
+    assert_eq!(
+        store.job_depth().await.unwrap(),
+        vec![
+            (JobState::Queued, JobKind::Export, 1),
+            (JobState::Queued, JobKind::Noop, 1),
+            (JobState::Running, JobKind::Noop, 1),
+        ]
+    );
+    assert!(
+        store
+            .job_result_meta(&a.result_key)
+            .await
+            .unwrap()
+            .is_none()
+    );
+    store
+        .complete(a.id, "w", &serde_json::json!({"ok": true}))
+        .await
+        .unwrap();
+    let meta = store.job_result_meta(&a.result_key).await.unwrap().unwrap();
+    assert_eq!(meta.job_id, a.id);
+    assert_eq!(meta.created_at, meta.updated_at, "written once");
+    // A second report of the same result (a late duplicate) shows as a rewrite.
+    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    store
+        .complete(a.id, "stale", &serde_json::json!({"ok": true}))
+        .await
+        .unwrap();
+    let again = store.job_result_meta(&a.result_key).await.unwrap().unwrap();
+    assert!(again.updated_at.0 > again.created_at.0);
+    assert_eq!(again.created_at, meta.created_at);
+}
+
+/// PostgreSQL only: a job enqueued through one `Store` (as by another process) is announced
+/// to a listener on another, and the announcement survives nothing but a commit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn queue_notify_reaches_other_stores_postgres() {
+    let Ok(url) = std::env::var(POSTGRES_URL_VAR) else {
+        eprintln!("{POSTGRES_URL_VAR} not set: PostgreSQL LISTEN/NOTIFY test skipped");
+        return;
+    };
+    let db = ScratchDb::create(&url).await.unwrap();
+    let listening = Store::connect(&db.url).await.unwrap();
+    listening.migrate().await.unwrap();
+    let other = Store::connect(&db.url).await.unwrap();
+    let mut listener = listening
+        .listen_jobs()
+        .await
+        .unwrap()
+        .expect("a listener on PostgreSQL");
+    let within = std::time::Duration::from_secs(5);
+    // A refused (rolled back) enqueue announces nothing.
+    let mut bad = NewJob::new(JobKind::Noop, serde_json::json!({}));
+    bad.max_attempts = 0;
+    let good = NewJob::new(JobKind::Noop, serde_json::json!({}));
+    assert!(other.enqueue_many("t", &[good.clone(), bad]).await.is_err());
+    assert!(
+        tokio::time::timeout(std::time::Duration::from_millis(300), listener.next())
+            .await
+            .is_err(),
+        "nothing announced for a refused batch"
+    );
+    let started = std::time::Instant::now();
+    other.enqueue("t", good).await.unwrap();
+    let heard = tokio::time::timeout(within, listener.next())
+        .await
+        .expect("announced within 5 s")
+        .unwrap();
+    assert!(heard);
+    println!(
+        "NOTIFY heard {:.1} ms after enqueue began",
+        started.elapsed().as_secs_f64() * 1e3
+    );
+    // SQLite has no cross-process announcements: the poll covers it.
+    let dir = tempfile::tempdir().unwrap();
+    assert!(
+        sqlite_store(dir.path())
+            .await
+            .unwrap()
+            .listen_jobs()
+            .await
+            .unwrap()
+            .is_none()
+    );
+    drop(listener);
+    listening.close().await;
+    other.close().await;
+    db.drop_database().await.unwrap();
 }
