@@ -107,6 +107,10 @@ pub struct WorkerArgs {
     /// Seconds a worker's lease on a job lasts without a heartbeat.
     #[arg(long, env = "ORCHESIS_JOB_LEASE_SECS", default_value_t = 10)]
     pub job_lease_secs: u64,
+    /// Seconds running jobs may take to finish after SIGTERM; the leases of jobs still
+    /// running then are released, so other workers run them at once.
+    #[arg(long, env = "ORCHESIS_SHUTDOWN_GRACE_SECS", default_value_t = 5)]
+    pub shutdown_grace_secs: u64,
 }
 
 impl WorkerArgs {
@@ -116,6 +120,7 @@ impl WorkerArgs {
             config.workers = n;
         }
         config.lease = Duration::from_secs(self.job_lease_secs.max(1));
+        config.shutdown_grace = Duration::from_secs(self.shutdown_grace_secs);
         config
     }
 }
@@ -227,6 +232,10 @@ pub struct BenchArgs {
     /// Fewer runs and smaller inputs, for smoke tests.
     #[arg(long)]
     pub quick: bool,
+    /// PostgreSQL server for the `queue` suite (default: ORCHESIS_TEST_POSTGRES_URL); the
+    /// bench creates and drops a scratch database there, touching nothing else.
+    #[arg(long, env = "ORCHESIS_BENCH_DATABASE_URL")]
+    pub database_url: Option<String>,
 }
 
 #[cfg(test)]

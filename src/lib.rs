@@ -53,25 +53,33 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
         );
     }
     Ok(AppState {
-        store,
         blobs,
         settings: Arc::new(Settings::from_args(args)),
         metrics: Arc::new(metrics::Metrics::default()),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(args.max_concurrent_uploads)),
-        job_wake: Arc::new(tokio::sync::Notify::new()),
+        job_wake: store.job_wake(),
+        store,
     })
 }
 
 /// Serves `state` on `listener` with `pool` workers until `shutdown` resolves, then finishes
-/// requests in flight and lets running jobs finish (within the pool's grace period). Also
-/// sweeps expired uploads every minute.
+/// requests in flight and, at the same time, lets running jobs finish (within the pool's
+/// grace period, after which their leases are released). Also sweeps expired uploads every
+/// minute.
 pub async fn serve(
     state: AppState,
     listener: TcpListener,
-    pool: worker::PoolConfig,
+    mut pool: worker::PoolConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    pool.metrics.get_or_insert_with(|| state.metrics.clone());
+    // The workers hear the shutdown when the HTTP side does, not after it has drained (a
+    // long-lived request such as an event stream must not hold the workers' bound up).
+    let shutdown = async move {
+        shutdown.await;
+        let _ = stop_tx.send(true);
+    };
     let workers = tokio::spawn(worker::run_pool(
         state.store.clone(),
         pool,
@@ -97,7 +105,6 @@ pub async fn serve(
         .with_graceful_shutdown(shutdown)
         .await;
     sweeper.abort();
-    let _ = stop_tx.send(true);
     let _ = workers.await;
     store.close().await;
     result.context("serving HTTP")

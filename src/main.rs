@@ -15,13 +15,17 @@ fn main() -> anyhow::Result<()> {
         .init();
     if let Command::Bench(args) = &cli.command {
         // Benchmarks build their own runtimes where they need one.
-        for record in orchesis::bench::run_suite(&args.suite, args.quick)? {
+        for record in orchesis::bench::run_suite(args)? {
             println!("{}", record.to_json());
         }
         return Ok(());
     }
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
-    runtime.block_on(run(cli.command))
+    let result = runtime.block_on(run(cli.command));
+    // A job that ignores its stop flag may still hold a blocking thread after shutdown
+    // released its lease; do not wait for it (dropping the runtime would).
+    runtime.shutdown_timeout(std::time::Duration::from_millis(500));
+    result
 }
 
 async fn run(command: Command) -> anyhow::Result<()> {
@@ -59,7 +63,7 @@ async fn run(command: Command) -> anyhow::Result<()> {
             let pool = tokio::spawn(orchesis::worker::run_pool(
                 store.clone(),
                 config,
-                std::sync::Arc::new(tokio::sync::Notify::new()),
+                store.job_wake(),
                 stop_rx,
             ));
             shutdown_signal().await;

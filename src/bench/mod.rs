@@ -6,6 +6,7 @@
 mod formats;
 mod geometry;
 pub mod ingest;
+mod queue;
 
 use std::time::Instant;
 
@@ -100,14 +101,16 @@ pub fn time_runs<T>(runs: usize, mut f: impl FnMut() -> T) -> Timing {
 }
 
 /// The suites `orchesis bench` knows. Each suite module adds itself here.
-pub const SUITES: &[&str] = &["formats", "geometry", "ingest"];
+pub const SUITES: &[&str] = &["formats", "geometry", "ingest", "queue"];
 
-/// Runs one suite by name; `quick` shrinks run counts (for smoke tests in CI).
-pub fn run_suite(name: &str, quick: bool) -> anyhow::Result<Vec<Record>> {
-    match name {
+/// Runs the suite `args` names; `--quick` shrinks run counts (for smoke tests in CI).
+pub fn run_suite(args: &crate::config::BenchArgs) -> anyhow::Result<Vec<Record>> {
+    let quick = args.quick;
+    match args.suite.as_str() {
         "formats" => Ok(formats::run(quick)),
         "geometry" => Ok(geometry::run(quick)),
         "ingest" => ingest::run(quick),
+        "queue" => queue::run(quick, args.database_url.as_deref()),
         other => anyhow::bail!(
             "unknown bench suite `{other}`; known suites: {}",
             SUITES.join(", ")

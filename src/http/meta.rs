@@ -41,6 +41,7 @@ pub async fn metrics(State(state): State<AppState>) -> ApiResult<Response> {
     let (count, bytes) = state.store.blob_stats().await?;
     state.metrics.blobs.set(count);
     state.metrics.blob_bytes.set(bytes);
+    state.metrics.set_job_depth(&state.store.job_depth().await?);
     Ok((
         [(
             header::CONTENT_TYPE,

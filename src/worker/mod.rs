@@ -1,25 +1,35 @@
 //! The worker pool: claim a job, run it on the blocking pool under a heartbeat, report.
 //!
 //! [`Worker::run_one`] does one job or reports the queue empty, so tests can drain the
-//! queue deterministically; [`run_pool`] loops it in N tasks with wake-ups and a reaper for
-//! expired leases. CPU work never runs on an async thread: it goes to `spawn_blocking`,
-//! bounded by a semaphore. A panic fails the job, not the process.
+//! queue deterministically; [`run_pool`] loops it in N tasks with wake-ups, a reaper for
+//! expired leases and a bounded shutdown. CPU work never runs on an async thread: it goes to
+//! `spawn_blocking`, bounded by a semaphore. A panic fails the job, not the process.
+//!
+//! Wake-ups: an idle worker waits on the store's [`Store::job_wake`] (notified in this
+//! process whenever a job becomes runnable), on PostgreSQL also fed by a `LISTEN` on its own
+//! connection (other processes' jobs), and polls as a fallback. Shutdown: workers stop
+//! claiming, running jobs get `shutdown_grace` to finish, and the leases of those that do
+//! not are released (back to `queued`, the attempt not counted) so another worker can run
+//! them at once. This module does not know what jobs compute; `execute` dispatches.
 
 mod noop;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use store::Store;
 use store::jobs::{Job, JobKind, JobState, Progress};
 use tokio::sync::{Notify, Semaphore, watch};
+use tokio_util::sync::CancellationToken;
+
+use crate::metrics::Metrics;
 
 /// What `run_one` did.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RunOutcome {
-    /// Ran a job; its state afterwards (`None` if the lease was lost or it was cancelled
-    /// while running, so the result was not reported).
+    /// Ran a job; its state afterwards (`None` if the lease was lost, it was cancelled
+    /// while running, or it was released at shutdown, so no result was reported).
     Done(Option<JobState>),
     /// No job was runnable.
     Empty,
@@ -81,6 +91,10 @@ pub struct Worker {
     owner: String,
     lease_ms: i64,
     cpu: Arc<Semaphore>,
+    metrics: Option<Arc<Metrics>>,
+    /// Cancelled when shutdown's grace period is over: a running job is told to stop and
+    /// its lease released.
+    abandon: CancellationToken,
 }
 
 impl Worker {
@@ -90,15 +104,53 @@ impl Worker {
             owner,
             lease_ms: lease.as_millis() as i64,
             cpu,
+            metrics: None,
+            abandon: CancellationToken::new(),
         }
+    }
+
+    /// Records job durations, retries and claim latency in `metrics`.
+    pub fn with_metrics(mut self, metrics: Arc<Metrics>) -> Self {
+        self.metrics = Some(metrics);
+        self
+    }
+
+    /// When `abandon` is cancelled, a running job is told to stop and its lease is
+    /// released without waiting for it (see [`run_pool`]'s shutdown).
+    pub fn with_abandon(mut self, abandon: CancellationToken) -> Self {
+        self.abandon = abandon;
+        self
+    }
+
+    /// The lease owner this worker claims as.
+    pub fn owner(&self) -> &str {
+        &self.owner
     }
 
     /// Claims and runs one job, or reports the queue empty.
     pub async fn run_one(&self) -> Result<RunOutcome, store::StoreError> {
-        let Some(job) = self.store.claim(&self.owner, self.lease_ms).await? else {
-            return Ok(RunOutcome::Empty);
-        };
+        match self.claim().await? {
+            Some(job) => self.run(job).await,
+            None => Ok(RunOutcome::Empty),
+        }
+    }
+
+    /// Claims the next runnable job for this worker, if any. `run_one` is `claim` then
+    /// [`Worker::run`]; they are separate so the pool can wake a second worker between
+    /// them and the queue bench can time the claim alone.
+    pub async fn claim(&self) -> Result<Option<Job>, store::StoreError> {
+        let start = Instant::now();
+        let job = self.store.claim(&self.owner, self.lease_ms).await?;
+        if let (Some(m), Some(_)) = (&self.metrics, &job) {
+            m.job_claim_seconds.observe(start.elapsed().as_secs_f64());
+        }
+        Ok(job)
+    }
+
+    /// Runs a job this worker has claimed, under a heartbeat, and reports its outcome.
+    pub async fn run(&self, job: Job) -> Result<RunOutcome, store::StoreError> {
         tracing::debug!(job = %job.id, kind = %job.kind, attempt = job.attempts, "claimed");
+        let started = Instant::now();
         let ctx = JobContext::default();
 
         // Heartbeat: renew the lease a few times per lease period and send progress; a lost
@@ -132,16 +184,33 @@ impl Worker {
         let outcome = {
             let permit = self.cpu.clone().acquire_owned().await;
             let (job2, ctx2) = (job.clone(), ctx.clone());
-            let result = tokio::task::spawn_blocking(move || {
+            let mut handle = tokio::task::spawn_blocking(move || {
                 let _permit = permit;
                 execute(&job2, &ctx2)
-            })
-            .await;
+            });
+            let result = tokio::select! {
+                // A job that finishes as shutdown gives up on it still reports.
+                biased;
+                result = &mut handle => Some(result),
+                () = self.abandon.cancelled() => None,
+            };
             beat.abort();
             result
         };
+        let Some(outcome) = outcome else {
+            // Shutdown's grace period is over. The blocking thread cannot be killed: it is
+            // told to stop and left behind (a cooperative job returns within moments; the
+            // process exits without waiting for one that does not). The lease goes back now,
+            // so another worker can run the job at once instead of after lease expiry.
+            ctx.stop.store(true, Ordering::Relaxed);
+            let released = self.store.release(job.id, &self.owner).await?;
+            tracing::info!(job = %job.id, released, "shutting down: job released to the queue");
+            self.observe(&job, "released", started);
+            return Ok(RunOutcome::Done(None));
+        };
         if ctx.should_stop() {
             tracing::info!(job = %job.id, "job stopped: cancelled or lease lost; not reporting");
+            self.observe(&job, "stopped", started);
             return Ok(RunOutcome::Done(None));
         }
         let jitter: f64 = rand::random();
@@ -179,7 +248,33 @@ impl Worker {
                     .await?
             }
         };
+        let outcome = match state {
+            Some(JobState::Succeeded) => "succeeded",
+            Some(JobState::Queued) => "retried",
+            Some(JobState::Dead) => "dead",
+            Some(JobState::Failed) => "failed",
+            Some(JobState::Running | JobState::Cancelled) | None => "lost",
+        };
+        if let (Some(m), Some(JobState::Queued)) = (&self.metrics, state) {
+            m.job_retries
+                .get_or_create(&crate::metrics::KindLabels {
+                    kind: job.kind.to_string(),
+                })
+                .inc();
+        }
+        self.observe(&job, outcome, started);
         Ok(RunOutcome::Done(state))
+    }
+
+    fn observe(&self, job: &Job, outcome: &str, started: Instant) {
+        if let Some(m) = &self.metrics {
+            m.job_duration_seconds
+                .get_or_create(&crate::metrics::JobOutcomeLabels {
+                    kind: job.kind.to_string(),
+                    outcome: outcome.to_owned(),
+                })
+                .observe(started.elapsed().as_secs_f64());
+        }
     }
 }
 
@@ -190,9 +285,15 @@ pub struct PoolConfig {
     pub lease: Duration,
     /// How often an idle worker looks for work without a wake-up.
     pub poll: Duration,
-    /// How long shutdown waits for running jobs before leaving them to lease expiry.
+    /// How long shutdown lets running jobs finish before it releases their leases.
     pub shutdown_grace: Duration,
+    /// Where job durations, retries and claim latency are counted (`serve` passes its own).
+    pub metrics: Option<Arc<Metrics>>,
 }
+
+/// Default of `--shutdown-grace-secs`: long enough for short jobs to finish, short enough
+/// for a service manager's stop timeout (systemd's default is 90 s, Docker's 10 s).
+pub const DEFAULT_SHUTDOWN_GRACE: Duration = Duration::from_secs(5);
 
 impl Default for PoolConfig {
     fn default() -> Self {
@@ -202,13 +303,21 @@ impl Default for PoolConfig {
                 .unwrap_or(2),
             lease: Duration::from_secs(10),
             poll: Duration::from_millis(500),
-            shutdown_grace: Duration::from_secs(20),
+            shutdown_grace: DEFAULT_SHUTDOWN_GRACE,
+            metrics: None,
         }
     }
 }
 
-/// Runs `config.workers` workers until `shutdown` turns true; `wake` is notified when jobs
-/// are enqueued in this process. Also re-queues jobs whose lease expired.
+/// How long shutdown waits, after the grace period, for workers to release their leases
+/// (one short transaction each) before it gives up and leaves them to lease expiry.
+const RELEASE_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Runs `config.workers` workers until `shutdown` turns true (or its sender is dropped);
+/// `wake` is what idle workers wait on (the store's [`Store::job_wake`], notified when jobs
+/// become runnable in this process). On PostgreSQL a listener feeds `wake` with other
+/// processes' announcements. Also re-queues jobs whose lease expired. Returns once every
+/// worker has stopped: running jobs finished within `shutdown_grace`, or released.
 pub async fn run_pool(
     store: Store,
     config: PoolConfig,
@@ -219,64 +328,131 @@ pub async fn run_pool(
         return;
     }
     let cpu = Arc::new(Semaphore::new(config.workers));
+    let abandon = CancellationToken::new();
     let host = std::process::id();
     let mut tasks = tokio::task::JoinSet::new();
     for i in 0..config.workers {
-        let worker = Worker::new(
+        let mut worker = Worker::new(
             store.clone(),
             format!("pid{host}-w{i}-{}", uuid::Uuid::new_v4().simple()),
             config.lease,
             cpu.clone(),
-        );
+        )
+        .with_abandon(abandon.clone());
+        if let Some(m) = &config.metrics {
+            worker = worker.with_metrics(m.clone());
+        }
         let (wake, mut shutdown, poll) = (wake.clone(), shutdown.clone(), config.poll);
         tasks.spawn(async move {
             loop {
                 if *shutdown.borrow() {
                     return;
                 }
-                match worker.run_one().await {
-                    Ok(RunOutcome::Done(_)) => continue,
-                    Ok(RunOutcome::Empty) => {}
+                match worker.claim().await {
+                    Ok(Some(job)) => {
+                        // There may be more: let another idle worker look too. (One
+                        // announcement can stand for a whole batch of jobs.)
+                        wake.notify_one();
+                        if let Err(e) = worker.run(job).await {
+                            tracing::warn!(error = %e, "reporting a job failed; its lease will expire");
+                        }
+                        continue;
+                    }
+                    Ok(None) => {}
                     Err(e) => tracing::warn!(error = %e, "claiming a job failed"),
                 }
                 tokio::select! {
                     () = wake.notified() => {}
                     () = tokio::time::sleep(poll) => {}
-                    _ = shutdown.changed() => {}
+                    changed = shutdown.changed() => if changed.is_err() { return },
                 }
             }
         });
     }
     let reaper = {
-        let (store, lease) = (store.clone(), config.lease);
+        let (store, lease, metrics) = (store.clone(), config.lease, config.metrics.clone());
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(lease / 2);
             loop {
                 tick.tick().await;
                 match store.requeue_expired().await {
                     Ok(0) => {}
-                    Ok(n) => tracing::info!(
-                        jobs = n,
-                        "re-queued jobs whose worker stopped renewing its lease"
-                    ),
+                    Ok(n) => {
+                        if let Some(m) = &metrics {
+                            m.job_leases_expired.inc_by(n);
+                        }
+                        tracing::info!(
+                            jobs = n,
+                            "re-queued jobs whose worker stopped renewing its lease"
+                        );
+                    }
                     Err(e) => tracing::warn!(error = %e, "re-queueing expired jobs failed"),
                 }
             }
         })
     };
+    let listener = tokio::spawn(listen_for_jobs(store.clone(), wake.clone()));
+    // A dropped sender means nobody can ask any more: stop as if asked.
     let _ = shutdown.wait_for(|stop| *stop).await;
     reaper.abort();
-    // Running jobs finish within the grace period; past it they are left to lease expiry,
-    // which re-runs them elsewhere.
-    if tokio::time::timeout(config.shutdown_grace, async {
-        while tasks.join_next().await.is_some() {}
-    })
-    .await
-    .is_err()
+    listener.abort();
+    // Workers claim no more; running jobs get the grace period to finish and report.
+    if tokio::time::timeout(config.shutdown_grace, drain(&mut tasks))
+        .await
+        .is_ok()
+    {
+        return;
+    }
+    tracing::warn!(
+        grace_secs = config.shutdown_grace.as_secs_f64(),
+        "jobs still running at the end of the shutdown grace period; releasing their leases"
+    );
+    abandon.cancel();
+    if tokio::time::timeout(RELEASE_TIMEOUT, drain(&mut tasks))
+        .await
+        .is_err()
     {
         tracing::warn!(
-            "jobs still running at shutdown; their leases will expire and they will run again"
+            "could not release every lease in time; those jobs run again after lease expiry"
         );
         tasks.abort_all();
+    }
+}
+
+async fn drain(tasks: &mut tokio::task::JoinSet<()>) {
+    while tasks.join_next().await.is_some() {}
+}
+
+/// Feeds `wake` with jobs announced by other processes (PostgreSQL `LISTEN`, on a
+/// connection of its own), reconnecting with backoff after errors. Returns at once on
+/// SQLite. Wakes the workers after every (re)connect too, since announcements made while
+/// it was not listening are lost; the pool's poll covers the time it is down.
+async fn listen_for_jobs(store: Store, wake: Arc<Notify>) {
+    const MIN_BACKOFF: Duration = Duration::from_millis(250);
+    const MAX_BACKOFF: Duration = Duration::from_secs(10);
+    let mut backoff = MIN_BACKOFF;
+    loop {
+        match store.listen_jobs().await {
+            Ok(None) => return,
+            Ok(Some(mut listener)) => {
+                tracing::debug!("listening for jobs announced by other processes");
+                backoff = MIN_BACKOFF;
+                wake.notify_one();
+                loop {
+                    match listener.next().await {
+                        Ok(_) => wake.notify_one(),
+                        Err(e) => {
+                            tracing::warn!(error = %e, "job announcements lost; reconnecting (polling meanwhile)");
+                            break;
+                        }
+                    }
+                }
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot listen for job announcements; polling meanwhile")
+            }
+        }
+        tokio::time::sleep(backoff).await;
+        backoff = (backoff * 2).min(MAX_BACKOFF);
     }
 }

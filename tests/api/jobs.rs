@@ -1,12 +1,15 @@
 //! Jobs through the API and the worker pool: results, progress events, poison jobs, cancel,
-//! and `run_one` draining the queue deterministically.
+//! `run_one` draining the queue deterministically, wake-ups that beat the poll, and the
+//! queue metrics.
 
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use orchesis::worker::{RunOutcome, Worker};
+use orchesis::worker::{PoolConfig, RunOutcome, Worker, run_pool};
 use serde_json::{Value, json};
+use store::Store;
 use store::jobs::{JobKind, JobState, NewJob};
+use store::testing::{POSTGRES_URL_VAR, ScratchDb};
 
 use crate::helpers::{Backend, TestServer};
 
@@ -206,4 +209,146 @@ async fn run_one_drains_the_queue() {
         .filter(|s| **s == Some(JobState::Queued))
         .count();
     assert_eq!((ok, retry), (3, 1), "{outcomes:?}");
+}
+
+/// Runs a pool on `pool_store` with a 30 s poll, enqueues three jobs through `enqueue_store`
+/// one after another and returns how long each took from enqueue to success. Anything near
+/// the poll interval means the wake-up did not arrive.
+async fn pickup_times(pool_store: &Store, enqueue_store: &Store) -> Vec<Duration> {
+    let config = PoolConfig {
+        workers: 2,
+        poll: Duration::from_secs(30),
+        ..PoolConfig::default()
+    };
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let pool = tokio::spawn(run_pool(
+        pool_store.clone(),
+        config,
+        pool_store.job_wake(),
+        stop_rx,
+    ));
+    // The workers' first (empty) claims and the listener's LISTEN happen meanwhile.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let mut times = Vec::new();
+    for i in 0..3 {
+        let start = Instant::now();
+        let job = enqueue_store
+            .enqueue("t", NewJob::new(JobKind::Noop, json!({"sleep_ms": i})))
+            .await
+            .unwrap();
+        loop {
+            if pool_store.get_job(job.id).await.unwrap().state == JobState::Succeeded {
+                break;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "job {i} never ran"
+            );
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        times.push(start.elapsed());
+        // Idle again before the next one.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+    stop.send(true).unwrap();
+    pool.await.unwrap();
+    times
+}
+
+/// PostgreSQL: a job enqueued by another `Store` (as another process would, with its own
+/// connections and its own in-process wake-up) reaches idle workers through LISTEN/NOTIFY.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn postgres_jobs_from_another_store_are_picked_up_before_the_poll() {
+    let Ok(url) = std::env::var(POSTGRES_URL_VAR) else {
+        eprintln!("{POSTGRES_URL_VAR} not set: PostgreSQL wake-up test skipped");
+        return;
+    };
+    let db = ScratchDb::create(&url).await.unwrap();
+    let workers = Store::connect(&db.url).await.unwrap();
+    workers.migrate().await.unwrap();
+    let other = Store::connect(&db.url).await.unwrap();
+    let times = pickup_times(&workers, &other).await;
+    println!("postgres pickup after enqueue by another store: {times:?} (poll 30 s)");
+    for t in &times {
+        assert!(
+            *t < Duration::from_secs(2),
+            "{times:?}: the poll, not a wake-up"
+        );
+    }
+    workers.close().await;
+    other.close().await;
+    db.drop_database().await.unwrap();
+}
+
+/// SQLite: a job enqueued in this process wakes the workers in-process (another process's
+/// enqueue is found by the poll: SQLite has no LISTEN).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sqlite_jobs_enqueued_in_process_are_picked_up_before_the_poll() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store::testing::sqlite_store(dir.path()).await.unwrap();
+    let times = pickup_times(&store, &store).await;
+    println!("sqlite pickup after an in-process enqueue: {times:?} (poll 30 s)");
+    for t in &times {
+        assert!(
+            *t < Duration::from_secs(2),
+            "{times:?}: the poll, not a wake-up"
+        );
+    }
+}
+
+#[tokio::test]
+async fn metrics_show_queue_depth_durations_and_retries() {
+    let server = TestServer::start_with(Backend::Sqlite, &["--workers", "1"])
+        .await
+        .unwrap();
+    let (_, ok) = server
+        .post_json(
+            "/api/v1/jobs",
+            &json!({"kind": "noop", "params": {"sleep_ms": 20}}),
+            &server.admin,
+        )
+        .await;
+    let (_, failing) = server
+        .post_json(
+            "/api/v1/jobs",
+            &json!({"kind": "noop", "params": {"fail": true}, "max_attempts": 2}),
+            &server.admin,
+        )
+        .await;
+    wait_for(&server, ok["id"].as_str().unwrap(), "succeeded").await;
+    // The first failure is retried after a backoff of 0.5–1 s; wait for the dead letter.
+    wait_for(&server, failing["id"].as_str().unwrap(), "dead").await;
+    let text = server
+        .client
+        .get(server.url("/metrics"))
+        .bearer_auth(&server.admin)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let line = |prefix: &str| {
+        text.lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("no `{prefix}` in\n{text}"))
+            .rsplit(' ')
+            .next()
+            .unwrap()
+            .to_owned()
+    };
+    assert_eq!(line(r#"orchesis_jobs{state="succeeded",kind="noop"}"#), "1");
+    assert_eq!(line(r#"orchesis_jobs{state="dead",kind="noop"}"#), "1");
+    assert_eq!(line(r#"orchesis_jobs{state="queued",kind="noop"}"#), "0");
+    assert_eq!(line(r#"orchesis_job_retries_total{kind="noop"}"#), "1");
+    assert_eq!(
+        line(r#"orchesis_job_duration_seconds_count{kind="noop",outcome="succeeded"}"#),
+        "1"
+    );
+    assert_eq!(
+        line(r#"orchesis_job_duration_seconds_count{kind="noop",outcome="dead"}"#),
+        "1"
+    );
+    assert_eq!(line("orchesis_job_claim_seconds_count"), "3");
+    server.stop().await;
 }

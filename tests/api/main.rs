@@ -6,6 +6,7 @@ mod auth;
 mod bad_input;
 mod cli;
 mod crash;
+mod crash_jobs;
 mod interop;
 mod jobs;
 mod resources;
