@@ -8,7 +8,7 @@ pub mod metrics;
 pub mod state;
 pub mod worker;
 
-use std::future::Future;
+use std::future::{Future, IntoFuture};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -62,10 +62,14 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
     })
 }
 
+/// How long past the workers' grace period `serve` waits for HTTP connections to close.
+pub const HTTP_DRAIN_EXTRA: Duration = Duration::from_secs(5);
+
 /// Serves `state` on `listener` with `pool` workers until `shutdown` resolves, then finishes
 /// requests in flight and, at the same time, lets running jobs finish (within the pool's
-/// grace period, after which their leases are released). Also sweeps expired uploads every
-/// minute.
+/// grace period, after which their leases are released). Connections still open
+/// [`HTTP_DRAIN_EXTRA`] after the grace period (an event stream of a job that is not going
+/// to end) are closed, so shutdown is bounded. Also sweeps expired uploads every minute.
 pub async fn serve(
     state: AppState,
     listener: TcpListener,
@@ -80,6 +84,8 @@ pub async fn serve(
         shutdown.await;
         let _ = stop_tx.send(true);
     };
+    let mut stopping = stop_rx.clone();
+    let drain_bound = pool.shutdown_grace + HTTP_DRAIN_EXTRA;
     let workers = tokio::spawn(worker::run_pool(
         state.store.clone(),
         pool,
@@ -101,9 +107,19 @@ pub async fn serve(
         })
     };
     let store = state.store.clone();
-    let result = axum::serve(listener, app(state))
+    let server = axum::serve(listener, app(state))
         .with_graceful_shutdown(shutdown)
-        .await;
+        .into_future();
+    let result = tokio::select! {
+        result = server => result,
+        () = async {
+            let _ = stopping.wait_for(|stop| *stop).await;
+            tokio::time::sleep(drain_bound).await;
+        } => {
+            tracing::warn!("HTTP connections still open at the shutdown bound; closing them");
+            Ok(())
+        }
+    };
     sweeper.abort();
     let _ = workers.await;
     store.close().await;

@@ -390,9 +390,16 @@ async fn crash_jobs_sqlite_two_processes_on_one_file_sigkilled_10_times() {
 /// SIGTERM to a process running a short and a long job: the short one finishes within the
 /// grace period, the long one's lease is released when it ends (queued, the attempt not
 /// counted, runnable at once although its 30 s lease had long to run), nothing new is
-/// claimed after the signal, and the process exits 0 within the bound.
+/// claimed after the signal, and the process exits 0 within the bound. For `serve`, a client
+/// follows the long job's event stream meanwhile, which would hold a graceful HTTP shutdown
+/// open for as long as the job lives: the bound must hold anyway.
 async fn sigterm_run(mode: Mode, target: Target) {
     const GRACE_SECS: u64 = 3;
+    // `serve` waits this much longer for HTTP connections (`orchesis::HTTP_DRAIN_EXTRA`).
+    let http_extra = match mode {
+        Mode::Serve => orchesis::HTTP_DRAIN_EXTRA,
+        Mode::Work => Duration::ZERO,
+    };
     let log = target.data_dir.join("processes.log");
     std::fs::create_dir_all(&target.data_dir).expect("data dir");
     let store = target.store().await;
@@ -424,6 +431,21 @@ async fn sigterm_run(mode: Mode, target: Target) {
         assert!(Instant::now() < deadline, "both jobs running within 30 s");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+    let _events = match mode {
+        Mode::Work => None,
+        Mode::Serve => {
+            let token = admin_token(&target).await;
+            let base = proc.base.clone().expect("serve base");
+            let r = reqwest::Client::new()
+                .get(format!("{base}/api/v1/jobs/{}/events", long.id))
+                .bearer_auth(&token)
+                .send()
+                .await
+                .expect("event stream");
+            assert_eq!(r.status(), 200);
+            Some(r)
+        }
+    };
     let signalled = Instant::now();
     proc.sigterm();
     // Enqueued after the signal, while both workers are busy: the one that finishes the
@@ -432,11 +454,13 @@ async fn sigterm_run(mode: Mode, target: Target) {
         .enqueue("t", NewJob::new(JobKind::Noop, json!({})))
         .await
         .expect("enqueue");
-    let status: ExitStatus =
-        tokio::time::timeout(Duration::from_secs(GRACE_SECS + 10), proc.child.wait())
-            .await
-            .expect("exits within the grace period plus 10 s")
-            .expect("wait");
+    let status: ExitStatus = tokio::time::timeout(
+        Duration::from_secs(GRACE_SECS + 10) + http_extra,
+        proc.child.wait(),
+    )
+    .await
+    .expect("exits within the grace period plus 10 s")
+    .expect("wait");
     let took = signalled.elapsed();
     println!(
         "sigterm ({mode:?}): exited {status} after {:.2} s (grace {GRACE_SECS} s)",
@@ -448,8 +472,8 @@ async fn sigterm_run(mode: Mode, target: Target) {
         "it waited for the grace period while the long job ran ({took:?})"
     );
     assert!(
-        took <= Duration::from_secs(GRACE_SECS + 3),
-        "bounded: grace {GRACE_SECS} s plus the release, took {took:?}"
+        took <= Duration::from_secs(GRACE_SECS + 3) + http_extra,
+        "bounded: grace {GRACE_SECS} s plus the release (and the HTTP drain), took {took:?}"
     );
     let short = store.get_job(short.id).await.expect("job");
     assert_eq!(
