@@ -5,15 +5,17 @@
 //! Each timed run starts from an empty, migrated store. A producer task enqueues `noop`
 //! jobs (params `{}`, so they do nothing; distinct `inputs`, so every job has its own result
 //! key) in transactions of [`ENQUEUE_BATCH`] while [`WORKERS`] workers drain the queue
-//! concurrently. The workers are the real [`Worker`] (`claim`, then `run`: blocking pool,
-//! heartbeat task, `complete`), in the same loop as the pool's, but timing each claim. A
-//! warm-up of a few hundred jobs on the same store opens the pool's connections first.
+//! concurrently. The workers are the real [`Worker`] (`claim`, or the claim that rides on
+//! the previous job's completion; then the blocking pool, the heartbeat task and the
+//! completion), in the same loop as the pool's, but timing each claim. A warm-up of a few
+//! hundred jobs on the same store opens the pool's connections first.
 //!
 //! Cases `queue_sqlite` and `queue_postgres` (figures beyond the common fields, which time
 //! whole runs from the first enqueue until the last job has succeeded):
 //! - `jobs_per_s`: jobs ÷ the median run's time;
 //! - `claim_p50_ms`, `claim_p99_ms`: latency of the claims that returned a job, over all
-//!   timed runs;
+//!   timed runs; a claim made in a completion's transaction counts that whole transaction
+//!   (an upper bound on the claim's share);
 //! - `jobs`, `workers`, `enqueue_batch`, `claims`.
 //!
 //! PostgreSQL comes from `--database-url` or `ORCHESIS_TEST_POSTGRES_URL`; when neither is
@@ -188,20 +190,34 @@ async fn drain(store: &Store, jobs: usize, tag: &str) -> anyhow::Result<(Duratio
             let mut claims_ms = Vec::new();
             // Any error ends the whole drain, so no worker waits for jobs that never come.
             let _stop_all_on_exit = done.clone().drop_guard();
+            let mut next = None;
             while !done.is_cancelled() {
-                let t = Instant::now();
-                let Some(job) = worker.claim().await? else {
-                    tokio::select! {
-                        () = wake.notified() => {}
-                        () = tokio::time::sleep(POLL) => {}
-                        () = done.cancelled() => {}
+                let job = match next.take() {
+                    Some(job) => job,
+                    None => {
+                        let t = Instant::now();
+                        let Some(job) = worker.claim().await? else {
+                            tokio::select! {
+                                () = wake.notified() => {}
+                                () = tokio::time::sleep(POLL) => {}
+                                () = done.cancelled() => {}
+                            }
+                            continue;
+                        };
+                        claims_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                        job
                     }
-                    continue;
                 };
-                claims_ms.push(t.elapsed().as_secs_f64() * 1e3);
                 // As the pool does: there may be more, let another idle worker look.
                 wake.notify_one();
-                match worker.run(job).await? {
+                let (outcome, claimed) = worker.run_then_claim(job, true).await?;
+                if let Some((job, took)) = claimed {
+                    // The claim rode on the completion: its time is the whole completing
+                    // transaction's, an upper bound.
+                    claims_ms.push(took.as_secs_f64() * 1e3);
+                    next = Some(job);
+                }
+                match outcome {
                     RunOutcome::Done(Some(JobState::Succeeded)) => {
                         if succeeded.fetch_add(1, Ordering::SeqCst) + 1 == jobs {
                             let _ = finished.set(start.elapsed());
@@ -210,6 +226,9 @@ async fn drain(store: &Store, jobs: usize, tag: &str) -> anyhow::Result<(Duratio
                     }
                     other => bail!("a noop job ended {other:?}"),
                 }
+            }
+            if next.is_some() {
+                bail!("a job was claimed after the last one succeeded");
             }
             Ok(claims_ms)
         });

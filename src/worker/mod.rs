@@ -149,6 +149,18 @@ impl Worker {
 
     /// Runs a job this worker has claimed, under a heartbeat, and reports its outcome.
     pub async fn run(&self, job: Job) -> Result<RunOutcome, store::StoreError> {
+        Ok(self.run_then_claim(job, false).await?.0)
+    }
+
+    /// [`Worker::run`], and with `claim_next`, when the job succeeds, the claim of this
+    /// worker's next job in the transaction that records the success (one commit per job
+    /// instead of two). Returns that job with the time the claiming transaction took; the
+    /// caller runs or releases it.
+    pub async fn run_then_claim(
+        &self,
+        job: Job,
+        claim_next: bool,
+    ) -> Result<(RunOutcome, Option<(Job, Duration)>), store::StoreError> {
         tracing::debug!(job = %job.id, kind = %job.kind, attempt = job.attempts, "claimed");
         let started = Instant::now();
         let ctx = JobContext::default();
@@ -206,20 +218,35 @@ impl Worker {
             let released = self.store.release(job.id, &self.owner).await?;
             tracing::info!(job = %job.id, released, "shutting down: job released to the queue");
             self.observe(&job, "released", started);
-            return Ok(RunOutcome::Done(None));
+            return Ok((RunOutcome::Done(None), None));
         };
         if ctx.should_stop() {
             tracing::info!(job = %job.id, "job stopped: cancelled or lease lost; not reporting");
             self.observe(&job, "stopped", started);
-            return Ok(RunOutcome::Done(None));
+            return Ok((RunOutcome::Done(None), None));
         }
         let jitter: f64 = rand::random();
+        let mut next = None;
         let state = match outcome {
-            Ok(Ok(value)) => self
-                .store
-                .complete(job.id, &self.owner, &value)
-                .await?
-                .then_some(JobState::Succeeded),
+            Ok(Ok(value)) => {
+                let start = Instant::now();
+                let (succeeded, claimed) = self
+                    .store
+                    .complete_then_claim(
+                        job.id,
+                        &self.owner,
+                        &value,
+                        claim_next.then_some(self.lease_ms),
+                    )
+                    .await?;
+                // A claim that rides on a completion is timed with it (an upper bound).
+                let took = start.elapsed();
+                if let (Some(m), Some(_)) = (&self.metrics, &claimed) {
+                    m.job_claim_seconds.observe(took.as_secs_f64());
+                }
+                next = claimed.map(|job| (job, took));
+                succeeded.then_some(JobState::Succeeded)
+            }
             Ok(Err(JobError::Retryable(e))) => {
                 self.store
                     .fail(job.id, &self.owner, &e, jitter, true)
@@ -263,7 +290,19 @@ impl Worker {
                 .inc();
         }
         self.observe(&job, outcome, started);
-        Ok(RunOutcome::Done(state))
+        Ok((RunOutcome::Done(state), next))
+    }
+
+    /// Gives a claimed job that this worker will not run back to the queue (shutdown).
+    pub async fn release(&self, job: &Job) {
+        match self.store.release(job.id, &self.owner).await {
+            Ok(_) => {
+                tracing::debug!(job = %job.id, "shutting down: released a job before running it")
+            }
+            Err(e) => {
+                tracing::warn!(job = %job.id, error = %e, "releasing a job failed; it runs again after its lease expires")
+            }
+        }
     }
 
     fn observe(&self, job: &Job, outcome: &str, started: Instant) {
@@ -344,17 +383,28 @@ pub async fn run_pool(
         }
         let (wake, mut shutdown, poll) = (wake.clone(), shutdown.clone(), config.poll);
         tasks.spawn(async move {
+            // A job claimed together with the last one's success.
+            let mut next: Option<Job> = None;
             loop {
                 if *shutdown.borrow() {
+                    if let Some(job) = next.take() {
+                        worker.release(&job).await;
+                    }
                     return;
                 }
-                match worker.claim().await {
+                let claimed = match next.take() {
+                    Some(job) => Ok(Some(job)),
+                    None => worker.claim().await,
+                };
+                match claimed {
                     Ok(Some(job)) => {
                         // There may be more: let another idle worker look too. (One
                         // announcement can stand for a whole batch of jobs.)
                         wake.notify_one();
-                        if let Err(e) = worker.run(job).await {
-                            tracing::warn!(error = %e, "reporting a job failed; its lease will expire");
+                        let claim_next = !*shutdown.borrow();
+                        match worker.run_then_claim(job, claim_next).await {
+                            Ok((_, claimed)) => next = claimed.map(|(job, _)| job),
+                            Err(e) => tracing::warn!(error = %e, "reporting a job failed; its lease will expire"),
                         }
                         continue;
                     }

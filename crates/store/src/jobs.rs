@@ -265,6 +265,38 @@ impl JobListener {
     }
 }
 
+/// The claim statement, run on `executor` (the pool, or an open write transaction): marks
+/// the next runnable job `running` under `owner`'s lease and returns it.
+async fn claim_row<'e, E>(
+    backend: Backend,
+    executor: E,
+    owner: &str,
+    lease_ms: i64,
+    now: i64,
+) -> Result<Option<sqlx::any::AnyRow>, StoreError>
+where
+    E: sqlx::Executor<'e, Database = sqlx::Any>,
+{
+    let lock = match backend {
+        Backend::Postgres => "FOR UPDATE SKIP LOCKED",
+        Backend::Sqlite => "",
+    };
+    let sql = format!(
+        "UPDATE jobs SET state = 'running', lease_owner = $1, lease_expires_ms = $2, heartbeat_ms = $3, \
+         attempts = attempts + 1, updated_ms = $4 \
+         WHERE state = 'queued' AND id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
+         ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
+    );
+    Ok(sqlx::query(&sql)
+        .bind(owner)
+        .bind(now + lease_ms)
+        .bind(now)
+        .bind(now)
+        .bind(now)
+        .fetch_optional(executor)
+        .await?)
+}
+
 /// One row of `INSERT INTO jobs`, with its binds, for [`Store::enqueue`] and
 /// [`Store::enqueue_many`].
 async fn insert_job(
@@ -414,29 +446,15 @@ impl Store {
     /// Claims the next runnable job for `owner` with a lease of `lease_ms`, if any.
     pub async fn claim(&self, owner: &str, lease_ms: i64) -> Result<Option<Job>, StoreError> {
         let now = now_ms();
-        let lock = match self.backend() {
-            Backend::Postgres => "FOR UPDATE SKIP LOCKED",
-            Backend::Sqlite => "",
-        };
-        let sql = format!(
-            "UPDATE jobs SET state = 'running', lease_owner = $1, lease_expires_ms = $2, heartbeat_ms = $3, \
-             attempts = attempts + 1, updated_ms = $4 \
-             WHERE state = 'queued' AND id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
-             ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
-        );
-        let query = sqlx::query(&sql)
-            .bind(owner)
-            .bind(now + lease_ms)
-            .bind(now)
-            .bind(now)
-            .bind(now);
         let row = match self.backend() {
             // One statement is its own transaction: no BEGIN/COMMIT round trips.
-            Backend::Postgres => query.fetch_optional(self.pool()).await?,
+            Backend::Postgres => {
+                claim_row(self.backend(), self.pool(), owner, lease_ms, now).await?
+            }
             // SQLite needs the write lock before the statement reads (see `begin_write`).
             Backend::Sqlite => {
                 let mut tx = self.begin_write().await?;
-                let row = query.fetch_optional(&mut *tx).await?;
+                let row = claim_row(self.backend(), &mut *tx, owner, lease_ms, now).await?;
                 tx.commit().await?;
                 row
             }
@@ -487,6 +505,20 @@ impl Store {
         owner: &str,
         result: &serde_json::Value,
     ) -> Result<bool, StoreError> {
+        Ok(self.complete_then_claim(id, owner, result, None).await?.0)
+    }
+
+    /// [`Store::complete`], and with `next_lease_ms` also a claim of the next runnable job
+    /// for `owner` in the same transaction: a busy worker then commits once per job instead
+    /// of twice (on PostgreSQL every commit waits for the WAL to reach the disk). The claim
+    /// is the same statement as [`Store::claim`]'s, so it is exclusive in the same way.
+    pub async fn complete_then_claim(
+        &self,
+        id: Uuid,
+        owner: &str,
+        result: &serde_json::Value,
+        next_lease_ms: Option<i64>,
+    ) -> Result<(bool, Option<Job>), StoreError> {
         let now = now_ms();
         let mut tx = self.begin_write().await?;
         // The result row takes its key and kind from the job row in the same statement.
@@ -521,8 +553,12 @@ impl Store {
         .execute(&mut *tx)
         .await?
         .rows_affected();
+        let next = match next_lease_ms {
+            Some(lease_ms) => claim_row(self.backend(), &mut *tx, owner, lease_ms, now).await?,
+            None => None,
+        };
         tx.commit().await?;
-        Ok(n == 1)
+        Ok((n == 1, next.as_ref().map(job_from_row).transpose()?))
     }
 
     /// Records a failed attempt: back to `queued` after a backoff, or `dead` once the job has

@@ -60,6 +60,7 @@ contract!(
     queue_batches_are_all_or_nothing,
     queue_wakes_local_workers,
     queue_depth_and_result_meta,
+    queue_completion_claims_the_next_job,
 );
 
 fn session(title: &str) -> SessionData {
@@ -1168,6 +1169,59 @@ async fn queue_depth_and_result_meta(store: Store) {
     let again = store.job_result_meta(&a.result_key).await.unwrap().unwrap();
     assert!(again.updated_at.0 > again.created_at.0);
     assert_eq!(again.created_at, meta.created_at);
+}
+
+async fn queue_completion_claims_the_next_job(store: Store) {
+    let new = |i: usize| NewJob {
+        inputs: vec![format!("chain-{i}")],
+        ..NewJob::new(JobKind::Noop, serde_json::json!({}))
+    };
+    let jobs = store
+        .enqueue_many("t", &(0..40).map(new).collect::<Vec<_>>())
+        .await
+        .unwrap();
+    // Without a lease for the next job, a completion claims nothing.
+    let first = store.claim("solo", 60_000).await.unwrap().unwrap();
+    let (ok, next) = store
+        .complete_then_claim(first.id, "solo", &serde_json::json!(0), None)
+        .await
+        .unwrap();
+    assert!(ok);
+    assert!(next.is_none());
+    // 8 workers that claim once and then only through their completions: every job is
+    // claimed exactly once, on its first attempt, and ends succeeded with its result.
+    let mut tasks = Vec::new();
+    for w in 0..8 {
+        let store = store.clone();
+        tasks.push(tokio::spawn(async move {
+            let owner = format!("w{w}");
+            let mut mine = Vec::new();
+            let mut job = store.claim(&owner, 60_000).await.unwrap();
+            while let Some(j) = job {
+                assert_eq!((j.state, j.attempts), (JobState::Running, 1));
+                assert_eq!(j.lease_owner.as_deref(), Some(owner.as_str()));
+                mine.push(j.id);
+                let (ok, next) = store
+                    .complete_then_claim(j.id, &owner, &serde_json::json!(1), Some(60_000))
+                    .await
+                    .unwrap();
+                assert!(ok);
+                job = next;
+            }
+            mine
+        }));
+    }
+    let mut all = vec![first.id];
+    for t in tasks {
+        all.extend(t.await.unwrap());
+    }
+    let n = all.len();
+    all.sort();
+    all.dedup();
+    assert_eq!((n, all.len()), (40, 40), "no job claimed twice");
+    let (states, results) = store.job_counts().await.unwrap();
+    assert_eq!((states, results), (vec![(JobState::Succeeded, 40)], 40));
+    assert!(jobs.iter().all(|j| all.contains(&j.id)));
 }
 
 /// PostgreSQL only: a job enqueued through one `Store` (as by another process) is announced
