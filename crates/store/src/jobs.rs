@@ -297,31 +297,86 @@ where
         .await?)
 }
 
-/// One row of `INSERT INTO jobs`, with its binds, for [`Store::enqueue`] and
-/// [`Store::enqueue_many`].
-async fn insert_job(
+/// Inserts `new` in one multi-row `INSERT INTO jobs … RETURNING` (and their audit lines in
+/// one more statement), in the order given: two statements for a whole batch rather than
+/// two per job.
+async fn insert_jobs(
     tx: &mut sqlx::Transaction<'static, sqlx::Any>,
-    new: &NewJob,
+    actor: &str,
+    new: &[NewJob],
     now: i64,
-) -> Result<Job, StoreError> {
-    let row = sqlx::query(&format!(
+) -> Result<Vec<Job>, StoreError> {
+    const COLUMNS: usize = 10;
+    let ids: Vec<Uuid> = new.iter().map(|_| Uuid::now_v7()).collect();
+    let rows = (0..new.len())
+        .map(|r| {
+            let p = |c: usize| format!("${}", r * COLUMNS + c + 1);
+            format!(
+                "({}, {}, {}, {}, {}, 'queued', {}, 0, {}, {}, 0, 0, {}, {})",
+                p(0),
+                p(1),
+                p(2),
+                p(3),
+                p(4),
+                p(5),
+                p(6),
+                p(7),
+                p(8),
+                p(9)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let sql = format!(
         "INSERT INTO jobs (id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
-         run_after_ms, progress_done, progress_total, created_ms, updated_ms) \
-         VALUES ($1, $2, $3, $4, $5, 'queued', $6, 0, $7, $8, 0, 0, $9, $10) RETURNING {JOB_COLUMNS}"
-    ))
-    .bind(Uuid::now_v7().to_string())
-    .bind(new.kind.to_string())
-    .bind(new.params.to_string())
-    .bind(serde_json::to_string(&new.inputs).unwrap_or_else(|_| "[]".into()))
-    .bind(new.result_key())
-    .bind(new.priority)
-    .bind(new.max_attempts)
-    .bind(now)
-    .bind(now)
-    .bind(now)
-    .fetch_one(&mut **tx)
-    .await?;
-    job_from_row(&row)
+         run_after_ms, progress_done, progress_total, created_ms, updated_ms) VALUES {rows} RETURNING {JOB_COLUMNS}"
+    );
+    let mut query = sqlx::query(&sql);
+    for (n, id) in new.iter().zip(&ids) {
+        query = query
+            .bind(id.to_string())
+            .bind(n.kind.to_string())
+            .bind(n.params.to_string())
+            .bind(serde_json::to_string(&n.inputs).unwrap_or_else(|_| "[]".into()))
+            .bind(n.result_key())
+            .bind(n.priority)
+            .bind(n.max_attempts)
+            .bind(now)
+            .bind(now)
+            .bind(now);
+    }
+    let mut by_id = std::collections::HashMap::with_capacity(new.len());
+    for row in query.fetch_all(&mut **tx).await? {
+        let job = job_from_row(&row)?;
+        by_id.insert(job.id, job);
+    }
+    // The audit log's one line per created job, as `Store::audit` writes it.
+    let rows = (0..new.len())
+        .map(|r| {
+            format!(
+                "(${}, ${}, 'create', 'job', ${})",
+                3 * r + 1,
+                3 * r + 2,
+                3 * r + 3
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let sql =
+        format!("INSERT INTO audit_log (at_ms, actor, action, entity, entity_id) VALUES {rows}");
+    let mut query = sqlx::query(&sql);
+    for id in &ids {
+        query = query.bind(now).bind(actor).bind(id.to_string());
+    }
+    query.execute(&mut **tx).await?;
+    // RETURNING's row order is not promised (SQLite says so): put the jobs in input order.
+    ids.iter()
+        .map(|id| {
+            by_id
+                .remove(id)
+                .ok_or_else(|| corrupt(format!("insert returned no row for job {id}")))
+        })
+        .collect()
 }
 
 impl Store {
@@ -359,17 +414,34 @@ impl Store {
             }
         }
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
-        let mut jobs = Vec::with_capacity(new.len());
-        for n in new {
-            let job = insert_job(&mut tx, n, now).await?;
-            Self::audit(&mut tx, actor, "create", "job", &job.id.to_string()).await?;
-            jobs.push(job);
-        }
+        let (_turn, mut tx) = self.begin_queue_write().await?;
+        let jobs = insert_jobs(&mut tx, actor, new, now).await?;
         self.announce(&mut tx).await?;
         tx.commit().await?;
         self.wake_local(jobs.len());
         Ok(jobs)
+    }
+
+    /// A write transaction of the queue. On SQLite this process's queue writers first take
+    /// turns on an async mutex, held until the transaction ends: a writer that finds the
+    /// database locked waits in SQLite's busy handler, which sleeps 1, 2, 5, 10… ms between
+    /// tries while the lock is held for tens of microseconds, so four workers and a producer
+    /// contending for it spent most of their time asleep. Other processes (and the rest of
+    /// the store) still meet the busy handler, as before. PostgreSQL needs no turns.
+    async fn begin_queue_write(
+        &self,
+    ) -> Result<
+        (
+            Option<tokio::sync::OwnedMutexGuard<()>>,
+            sqlx::Transaction<'static, sqlx::Any>,
+        ),
+        StoreError,
+    > {
+        let turn = match self.backend() {
+            Backend::Sqlite => Some(self.queue_writes.clone().lock_owned().await),
+            Backend::Postgres => None,
+        };
+        Ok((turn, self.begin_write().await?))
     }
 
     /// The handle this process's idle workers wait on; the store notifies it whenever a
@@ -453,7 +525,7 @@ impl Store {
             }
             // SQLite needs the write lock before the statement reads (see `begin_write`).
             Backend::Sqlite => {
-                let mut tx = self.begin_write().await?;
+                let (_turn, mut tx) = self.begin_queue_write().await?;
                 let row = claim_row(self.backend(), &mut *tx, owner, lease_ms, now).await?;
                 tx.commit().await?;
                 row
@@ -473,7 +545,7 @@ impl Store {
         progress: &Progress,
     ) -> Result<bool, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET lease_expires_ms = $1, heartbeat_ms = $2, progress_done = $3, progress_total = $4, \
              progress_stage = $5, progress_message = $6, updated_ms = $7 \
@@ -520,7 +592,12 @@ impl Store {
         next_lease_ms: Option<i64>,
     ) -> Result<(bool, Option<Job>), StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        if self.backend() == Backend::Postgres {
+            return self
+                .complete_then_claim_postgres(id, owner, result, next_lease_ms, now)
+                .await;
+        }
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         // The result row takes its key and kind from the job row in the same statement.
         // (SQLite parses `ON CONFLICT` after `INSERT … SELECT` as an upsert only when the
         // SELECT has a WHERE clause, which this one has.)
@@ -561,6 +638,70 @@ impl Store {
         Ok((n == 1, next.as_ref().map(job_from_row).transpose()?))
     }
 
+    /// [`Store::complete_then_claim`] on PostgreSQL: the same three writes as data-modifying
+    /// CTEs of one statement, which is its own transaction. This is the one place where the
+    /// two backends run different SQL for the same step, for a measured reason: each round
+    /// trip inside a transaction costs a network hop and, on a busy machine, a scheduling
+    /// delay of both processes, and this is the statement every successful job goes
+    /// through (five round trips become one; see `orchesis bench queue`). SQLite has no
+    /// data-modifying CTEs and no network hop. All CTEs see one snapshot: the result row reads
+    /// the job row as it was before `done` changed it, and `next` cannot pick the job being
+    /// completed (it is running). The contract suite runs both paths.
+    async fn complete_then_claim_postgres(
+        &self,
+        id: Uuid,
+        owner: &str,
+        result: &serde_json::Value,
+        next_lease_ms: Option<i64>,
+        now: i64,
+    ) -> Result<(bool, Option<Job>), StoreError> {
+        let next = if next_lease_ms.is_some() {
+            format!(
+                "UPDATE jobs SET state = 'running', lease_owner = $4, lease_expires_ms = $5, heartbeat_ms = $2, \
+                 attempts = attempts + 1, updated_ms = $2 \
+                 WHERE EXISTS (SELECT 1 FROM jobs WHERE id = $3) AND state = 'queued' AND id = \
+                 (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $2 \
+                 ORDER BY priority DESC, id LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING {JOB_COLUMNS}"
+            )
+        } else {
+            // Typed like the claim's RETURNING, with no row.
+            format!("SELECT {JOB_COLUMNS} FROM jobs WHERE FALSE AND $5::BIGINT IS NULL")
+        };
+        let sql = format!(
+            "WITH done AS (\
+                UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
+                finished_ms = $2, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running' RETURNING id\
+             ), written AS (\
+                INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
+                SELECT result_key, kind, id, $1, $2, $2 FROM jobs WHERE id = $3 \
+                ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, \
+                updated_ms = excluded.updated_ms RETURNING key\
+             ), next AS ({next}) \
+             SELECT (SELECT COUNT(*) FROM written) AS n_written, (SELECT COUNT(*) FROM done) AS n_done, next.* \
+             FROM (SELECT 1) AS one LEFT JOIN next ON TRUE"
+        );
+        let row = sqlx::query(&sql)
+            .bind(result.to_string())
+            .bind(now)
+            .bind(id.to_string())
+            .bind(owner)
+            .bind(now + next_lease_ms.unwrap_or(0))
+            .fetch_one(self.pool())
+            .await?;
+        if row.try_get::<i64, _>("n_written")? == 0 {
+            return Err(StoreError::NotFound {
+                entity: "job",
+                id: id.to_string(),
+            });
+        }
+        let succeeded = row.try_get::<i64, _>("n_done")? == 1;
+        let next = match row.try_get::<Option<String>, _>("id")? {
+            Some(_) => Some(job_from_row(&row)?),
+            None => None,
+        };
+        Ok((succeeded, next))
+    }
+
     /// Records a failed attempt: back to `queued` after a backoff, or `dead` once the job has
     /// used its attempts; `failed` at once when `retryable` is false (an error no retry can
     /// fix). `unit_random` ∈ [0, 1) drives the jitter. Returns the new state, or `None` if
@@ -574,7 +715,7 @@ impl Store {
         retryable: bool,
     ) -> Result<Option<JobState>, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let row: Option<(i64, i64)> = sqlx::query_as(
             "SELECT attempts, max_attempts FROM jobs WHERE id = $1 AND lease_owner = $2 AND state = 'running'",
         )
@@ -615,7 +756,7 @@ impl Store {
     /// used up, keeping their last error). Returns how many were touched.
     pub async fn requeue_expired(&self) -> Result<u64, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET state = CASE WHEN attempts >= max_attempts THEN 'dead' ELSE 'queued' END, \
              last_error = COALESCE(last_error, 'the worker stopped renewing its lease'), \
@@ -643,7 +784,7 @@ impl Store {
     /// holder can; returns whether it did.
     pub async fn release(&self, id: Uuid, owner: &str) -> Result<bool, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET state = 'queued', attempts = attempts - 1, lease_owner = NULL, lease_expires_ms = NULL, \
              run_after_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
@@ -667,7 +808,7 @@ impl Store {
     /// heartbeat.
     pub async fn cancel_job(&self, actor: &str, id: Uuid) -> Result<Job, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_expires_ms = NULL, finished_ms = $1, \
              updated_ms = $2 WHERE id = $3 AND state IN ('queued', 'running')",

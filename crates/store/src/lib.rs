@@ -46,6 +46,8 @@ pub struct Store {
     url: Arc<str>,
     /// Wakes idle workers of this process when a job becomes runnable (see `jobs.rs`).
     job_wake: Arc<Notify>,
+    /// Takes turns among this process's job-queue writers on SQLite (see `jobs.rs`).
+    queue_writes: Arc<tokio::sync::Mutex<()>>,
 }
 
 impl std::fmt::Debug for Store {
@@ -122,6 +124,7 @@ impl Store {
             backend,
             url: url.into(),
             job_wake: Arc::new(Notify::new()),
+            queue_writes: Arc::new(tokio::sync::Mutex::new(())),
         })
     }
 
