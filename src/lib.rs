@@ -12,7 +12,7 @@ pub mod state;
 pub mod webhook;
 pub mod worker;
 
-use std::future::Future;
+use std::future::{Future, IntoFuture};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -85,27 +85,40 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
         );
     }
     Ok(AppState {
-        store,
         blobs,
         settings: Arc::new(Settings::from_args(args)),
         metrics: Arc::new(metrics::Metrics::default()),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(args.max_concurrent_uploads)),
-        job_wake: Arc::new(tokio::sync::Notify::new()),
+        job_wake: store.job_wake(),
+        store,
     })
 }
 
+/// How long past the workers' grace period `serve` waits for HTTP connections to close.
+pub const HTTP_DRAIN_EXTRA: Duration = Duration::from_secs(5);
+
 /// Serves `state` on `listener` with `pool` workers until `shutdown` resolves, then finishes
-/// requests in flight and lets running jobs finish (within the pool's grace period). Also
-/// sweeps expired uploads every minute and sends webhook events from the outbox.
+/// requests in flight and, at the same time, lets running jobs finish (within the pool's
+/// grace period, after which their leases are released). Connections still open
+/// [`HTTP_DRAIN_EXTRA`] after the grace period (an event stream of a job that is not going
+/// to end) are closed, so shutdown is bounded. Also sweeps expired uploads every minute and sends webhook events from the outbox.
 pub async fn serve(
     state: AppState,
     listener: TcpListener,
-    pool: worker::PoolConfig,
+    mut pool: worker::PoolConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let mut pool = pool;
     pool.blobs = Some(state.blobs.clone());
+    pool.metrics.get_or_insert_with(|| state.metrics.clone());
+    // The workers hear the shutdown when the HTTP side does, not after it has drained (a
+    // long-lived request such as an event stream must not hold the workers' bound up).
+    let shutdown = async move {
+        shutdown.await;
+        let _ = stop_tx.send(true);
+    };
+    let mut stopping = stop_rx.clone();
+    let drain_bound = pool.shutdown_grace + HTTP_DRAIN_EXTRA;
     let workers = tokio::spawn(worker::run_pool(
         state.store.clone(),
         pool,
@@ -135,11 +148,20 @@ pub async fn serve(
         })
     };
     let store = state.store.clone();
-    let result = axum::serve(listener, app(state))
+    let server = axum::serve(listener, app(state))
         .with_graceful_shutdown(shutdown)
-        .await;
+        .into_future();
+    let result = tokio::select! {
+        result = server => result,
+        () = async {
+            let _ = stopping.wait_for(|stop| *stop).await;
+            tokio::time::sleep(drain_bound).await;
+        } => {
+            tracing::warn!("HTTP connections still open at the shutdown bound; closing them");
+            Ok(())
+        }
+    };
     sweeper.abort();
-    let _ = stop_tx.send(true);
     let _ = workers.await;
     let _ = webhooks.await;
     store.close().await;

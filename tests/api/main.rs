@@ -7,6 +7,7 @@ mod bad_input;
 mod cli;
 mod copy_store;
 mod crash;
+mod crash_jobs;
 mod deploy;
 mod download;
 mod interop;

@@ -7,9 +7,16 @@
 //! `queued` (its worker is presumed dead); after `max_attempts` it is `dead`, keeping its
 //! last error. Results are keyed by (kind, input hashes, parameters, algorithm version), so a
 //! re-run writes the same result row again rather than a second one.
+//!
+//! Wake-ups: whenever a job becomes runnable now (enqueue, lease expiry, release at
+//! shutdown) the store wakes this process's idle workers through [`Store::job_wake`], and on
+//! PostgreSQL also sends `NOTIFY orchesis_jobs` in the same transaction, which other
+//! processes hear through [`JobListener`]. Both are hints: workers poll as well, so a lost
+//! wake-up delays a job, never loses it.
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -68,6 +75,27 @@ macro_rules! text_enum {
         }
     };
 }
+impl JobKind {
+    pub const ALL: [JobKind; 5] = [
+        JobKind::Import,
+        JobKind::Estimate,
+        JobKind::Notate,
+        JobKind::Export,
+        JobKind::Noop,
+    ];
+}
+
+impl JobState {
+    pub const ALL: [JobState; 6] = [
+        JobState::Queued,
+        JobState::Running,
+        JobState::Succeeded,
+        JobState::Failed,
+        JobState::Dead,
+        JobState::Cancelled,
+    ];
+}
+
 text_enum!(JobKind { Import => "import", Estimate => "estimate", Notate => "notate", Export => "export", Noop => "noop" });
 text_enum!(JobState {
     Queued => "queued", Running => "running", Succeeded => "succeeded", Failed => "failed", Dead => "dead",
@@ -243,17 +271,269 @@ pub fn notate_job(motion: Uuid, take: Uuid, sha256: &str) -> NewJob {
     job
 }
 
+/// The PostgreSQL channel on which the store announces runnable jobs.
+const JOBS_CHANNEL: &str = "orchesis_jobs";
+
+/// How many jobs one [`Store::enqueue_many`] call takes (one transaction; the bound keeps
+/// the transaction short).
+pub const ENQUEUE_BATCH_MAX: usize = 1000;
+
+/// Where a result row came from, and when it was first and last written. A row written
+/// twice (`updated_at > created_at`) means a job's result was reported by two runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ResultMeta {
+    pub job_id: Uuid,
+    pub created_at: Timestamp,
+    pub updated_at: Timestamp,
+}
+
+/// Announcements of runnable jobs from other processes: PostgreSQL `LISTEN` on a
+/// connection of its own (not one of the pool's).
+pub struct JobListener {
+    inner: sqlx::postgres::PgListener,
+}
+
+impl fmt::Debug for JobListener {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("JobListener").finish_non_exhaustive()
+    }
+}
+
+impl JobListener {
+    /// Waits for the next announcement. `Ok(true)`: a job was announced; `Ok(false)`: the
+    /// connection was lost and has been re-established, so announcements may have been
+    /// missed meanwhile (look for work anyway). An error leaves the listener unusable:
+    /// drop it and make a new one.
+    pub async fn next(&mut self) -> Result<bool, StoreError> {
+        Ok(self.inner.try_recv().await?.is_some())
+    }
+}
+
+/// The claim statement, run on `executor` (the pool, or an open write transaction): marks
+/// the next runnable job `running` under `owner`'s lease and returns it.
+async fn claim_row<'e, E>(
+    backend: Backend,
+    executor: E,
+    owner: &str,
+    lease_ms: i64,
+    now: i64,
+) -> Result<Option<sqlx::any::AnyRow>, StoreError>
+where
+    E: sqlx::Executor<'e, Database = sqlx::Any>,
+{
+    let lock = match backend {
+        Backend::Postgres => "FOR UPDATE SKIP LOCKED",
+        Backend::Sqlite => "",
+    };
+    let sql = format!(
+        "UPDATE jobs SET state = 'running', lease_owner = $1, lease_expires_ms = $2, heartbeat_ms = $3, \
+         attempts = attempts + 1, updated_ms = $4 \
+         WHERE state = 'queued' AND id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
+         ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
+    );
+    Ok(sqlx::query(&sql)
+        .bind(owner)
+        .bind(now + lease_ms)
+        .bind(now)
+        .bind(now)
+        .bind(now)
+        .fetch_optional(executor)
+        .await?)
+}
+
+/// Inserts `new` in one multi-row `INSERT INTO jobs … RETURNING` (and their audit lines in
+/// one more statement), in the order given: two statements for a whole batch rather than
+/// two per job.
+async fn insert_jobs(
+    tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+    actor: &str,
+    new: &[NewJob],
+    now: i64,
+) -> Result<Vec<Job>, StoreError> {
+    const COLUMNS: usize = 11;
+    let ids: Vec<Uuid> = new.iter().map(|_| Uuid::now_v7()).collect();
+    let rows = (0..new.len())
+        .map(|r| {
+            let p = |c: usize| format!("${}", r * COLUMNS + c + 1);
+            format!(
+                "({}, {}, {}, {}, {}, 'queued', {}, 0, {}, {}, 0, 0, {}, {}, {})",
+                p(0),
+                p(1),
+                p(2),
+                p(3),
+                p(4),
+                p(5),
+                p(6),
+                p(7),
+                p(8),
+                p(9),
+                p(10)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let sql = format!(
+        "INSERT INTO jobs (id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
+         run_after_ms, progress_done, progress_total, created_ms, updated_ms, take_id) VALUES {rows} RETURNING {JOB_COLUMNS}"
+    );
+    let mut query = sqlx::query(&sql);
+    for (n, id) in new.iter().zip(&ids) {
+        query = query
+            .bind(id.to_string())
+            .bind(n.kind.to_string())
+            .bind(n.params.to_string())
+            .bind(serde_json::to_string(&n.inputs).unwrap_or_else(|_| "[]".into()))
+            .bind(n.result_key())
+            .bind(n.priority)
+            .bind(n.max_attempts)
+            .bind(now)
+            .bind(now)
+            .bind(now)
+            .bind(n.take.map(|t| t.to_string()));
+    }
+    let mut by_id = std::collections::HashMap::with_capacity(new.len());
+    for row in query.fetch_all(&mut **tx).await? {
+        let job = job_from_row(&row)?;
+        by_id.insert(job.id, job);
+    }
+    // The audit log's one line per created job, as `Store::audit` writes it.
+    let rows = (0..new.len())
+        .map(|r| {
+            format!(
+                "(${}, ${}, 'create', 'job', ${})",
+                3 * r + 1,
+                3 * r + 2,
+                3 * r + 3
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let sql =
+        format!("INSERT INTO audit_log (at_ms, actor, action, entity, entity_id) VALUES {rows}");
+    let mut query = sqlx::query(&sql);
+    for id in &ids {
+        query = query.bind(now).bind(actor).bind(id.to_string());
+    }
+    query.execute(&mut **tx).await?;
+    // RETURNING's row order is not promised (SQLite says so): put the jobs in input order.
+    ids.iter()
+        .map(|id| {
+            by_id
+                .remove(id)
+                .ok_or_else(|| corrupt(format!("insert returned no row for job {id}")))
+        })
+        .collect()
+}
+
 impl Store {
     /// Adds a job to the queue.
     pub async fn enqueue(&self, actor: &str, new: NewJob) -> Result<Job, StoreError> {
-        let mut tx = self.begin_write().await?;
-        let id = Self::enqueue_tx(&mut tx, actor, new).await?;
-        tx.commit().await?;
-        self.get_job(id).await
+        let mut jobs = self.enqueue_many(actor, std::slice::from_ref(&new)).await?;
+        jobs.pop()
+            .ok_or_else(|| corrupt("an insert returned no row"))
     }
 
-    /// Adds a job inside an open write transaction.
+    /// Adds jobs to the queue in one transaction (all or none), at most
+    /// [`ENQUEUE_BATCH_MAX`] at a time. One commit for many jobs is what makes bulk
+    /// submissions (an importer's, a benchmark's) cheap: on PostgreSQL a commit waits for
+    /// the WAL to reach the disk.
+    pub async fn enqueue_many(&self, actor: &str, new: &[NewJob]) -> Result<Vec<Job>, StoreError> {
+        if new.len() > ENQUEUE_BATCH_MAX {
+            return Err(StoreError::invalid(
+                "",
+                format!("at most {ENQUEUE_BATCH_MAX} jobs per batch"),
+            ));
+        }
+        if new.is_empty() {
+            return Ok(Vec::new());
+        }
+        // Checked before the transaction, so bad input never takes the write lock. A single
+        // job's errors point into the job itself, a batch's into its element.
+        for (i, n) in new.iter().enumerate() {
+            if n.max_attempts < 1 || n.max_attempts > 100 {
+                let path = if new.len() == 1 {
+                    "/max_attempts".to_owned()
+                } else {
+                    format!("/{i}/max_attempts")
+                };
+                return Err(StoreError::invalid(path, "must be between 1 and 100"));
+            }
+        }
+        let now = now_ms();
+        let (_turn, mut tx) = self.begin_queue_write().await?;
+        let jobs = insert_jobs(&mut tx, actor, new, now).await?;
+        self.announce(&mut tx).await?;
+        tx.commit().await?;
+        self.wake_local(jobs.len());
+        Ok(jobs)
+    }
+
+    /// A write transaction of the queue. On SQLite this process's queue writers first take
+    /// turns on an async mutex, held until the transaction ends: a writer that finds the
+    /// database locked waits in SQLite's busy handler, which sleeps 1, 2, 5, 10… ms between
+    /// tries while the lock is held for tens of microseconds, so four workers and a producer
+    /// contending for it spent most of their time asleep. Other processes (and the rest of
+    /// the store) still meet the busy handler, as before. PostgreSQL needs no turns.
+    async fn begin_queue_write(
+        &self,
+    ) -> Result<
+        (
+            Option<tokio::sync::OwnedMutexGuard<()>>,
+            sqlx::Transaction<'static, sqlx::Any>,
+        ),
+        StoreError,
+    > {
+        let turn = match self.backend() {
+            Backend::Sqlite => Some(self.queue_writes.clone().lock_owned().await),
+            Backend::Postgres => None,
+        };
+        Ok((turn, self.begin_write().await?))
+    }
+
+    /// The handle this process's idle workers wait on; the store notifies it whenever a
+    /// job becomes runnable now. Clones of a `Store` share it.
+    pub fn job_wake(&self) -> Arc<tokio::sync::Notify> {
+        self.job_wake.clone()
+    }
+
+    /// Wakes up to `jobs` idle workers of this process (each `notify_one` wakes one waiter
+    /// or leaves one permit for the next worker to wait).
+    pub(crate) fn wake_local(&self, jobs: usize) {
+        for _ in 0..jobs.min(64) {
+            self.job_wake.notify_one();
+        }
+    }
+
+    /// On PostgreSQL, `NOTIFY`s the jobs channel inside `tx`; PostgreSQL delivers it when
+    /// (and only if) `tx` commits.
+    async fn announce(
+        &self,
+        tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+    ) -> Result<(), StoreError> {
+        if self.backend() == Backend::Postgres {
+            sqlx::query(&format!("NOTIFY {JOBS_CHANNEL}"))
+                .execute(&mut **tx)
+                .await?;
+        }
+        Ok(())
+    }
+
+    /// Listens for jobs announced by other processes (PostgreSQL; `None` on SQLite, where
+    /// every writer shares this machine and the poll is the cross-process fallback).
+    pub async fn listen_jobs(&self) -> Result<Option<JobListener>, StoreError> {
+        if self.backend() != Backend::Postgres {
+            return Ok(None);
+        }
+        let mut inner = sqlx::postgres::PgListener::connect(&self.url).await?;
+        inner.listen(JOBS_CHANNEL).await?;
+        Ok(Some(JobListener { inner }))
+    }
+
+    /// Adds a job inside an open write transaction (uploads enqueue an asset's import in the
+    /// transaction that creates the asset). The caller wakes local workers after committing
+    /// ([`Store::wake_local`]); PostgreSQL's `NOTIFY` goes out with the commit.
     pub(crate) async fn enqueue_tx(
+        &self,
         tx: &mut sqlx::Transaction<'static, sqlx::Any>,
         actor: &str,
         new: NewJob,
@@ -264,28 +544,11 @@ impl Store {
                 "must be between 1 and 100",
             ));
         }
-        let id = Uuid::now_v7();
-        let now = now_ms();
-        sqlx::query(
-            "INSERT INTO jobs (id, kind, params, inputs, result_key, state, priority, attempts, max_attempts, \
-             run_after_ms, progress_done, progress_total, created_ms, updated_ms, take_id) \
-             VALUES ($1, $2, $3, $4, $5, 'queued', $6, 0, $7, $8, 0, 0, $9, $10, $11)",
-        )
-        .bind(id.to_string())
-        .bind(new.kind.to_string())
-        .bind(new.params.to_string())
-        .bind(serde_json::to_string(&new.inputs).unwrap_or_else(|_| "[]".into()))
-        .bind(new.result_key())
-        .bind(new.priority)
-        .bind(new.max_attempts)
-        .bind(now)
-        .bind(now)
-        .bind(now)
-        .bind(new.take.map(|t| t.to_string()))
-        .execute(&mut **tx)
-        .await?;
-        Self::audit(tx, actor, "create", "job", &id.to_string()).await?;
-        Ok(id)
+        let jobs = insert_jobs(tx, actor, std::slice::from_ref(&new), now_ms()).await?;
+        self.announce(tx).await?;
+        jobs.first()
+            .map(|j| j.id)
+            .ok_or_else(|| corrupt("an insert returned no row"))
     }
 
     pub async fn get_job(&self, id: Uuid) -> Result<Job, StoreError> {
@@ -326,26 +589,19 @@ impl Store {
     /// Claims the next runnable job for `owner` with a lease of `lease_ms`, if any.
     pub async fn claim(&self, owner: &str, lease_ms: i64) -> Result<Option<Job>, StoreError> {
         let now = now_ms();
-        let lock = match self.backend() {
-            Backend::Postgres => "FOR UPDATE SKIP LOCKED",
-            Backend::Sqlite => "",
+        let row = match self.backend() {
+            // One statement is its own transaction: no BEGIN/COMMIT round trips.
+            Backend::Postgres => {
+                claim_row(self.backend(), self.pool(), owner, lease_ms, now).await?
+            }
+            // SQLite needs the write lock before the statement reads (see `begin_write`).
+            Backend::Sqlite => {
+                let (_turn, mut tx) = self.begin_queue_write().await?;
+                let row = claim_row(self.backend(), &mut *tx, owner, lease_ms, now).await?;
+                tx.commit().await?;
+                row
+            }
         };
-        let sql = format!(
-            "UPDATE jobs SET state = 'running', lease_owner = $1, lease_expires_ms = $2, heartbeat_ms = $3, \
-             attempts = attempts + 1, updated_ms = $4 \
-             WHERE state = 'queued' AND id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
-             ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
-        );
-        let mut tx = self.begin_write().await?;
-        let row = sqlx::query(&sql)
-            .bind(owner)
-            .bind(now + lease_ms)
-            .bind(now)
-            .bind(now)
-            .bind(now)
-            .fetch_optional(&mut *tx)
-            .await?;
-        tx.commit().await?;
         row.as_ref().map(job_from_row).transpose()
     }
 
@@ -360,7 +616,7 @@ impl Store {
         progress: &Progress,
     ) -> Result<bool, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET lease_expires_ms = $1, heartbeat_ms = $2, progress_done = $3, progress_total = $4, \
              progress_stage = $5, progress_message = $6, updated_ms = $7 \
@@ -392,31 +648,51 @@ impl Store {
         owner: &str,
         result: &serde_json::Value,
     ) -> Result<bool, StoreError> {
+        Ok(self.complete_then_claim(id, owner, result, None).await?.0)
+    }
+
+    /// [`Store::complete`], and with `next_lease_ms` also a claim of the next runnable job
+    /// for `owner` in the same transaction: a busy worker then commits once per job instead
+    /// of twice (on PostgreSQL every commit waits for the WAL to reach the disk). The claim
+    /// is the same statement as [`Store::claim`]'s, so it is exclusive in the same way.
+    pub async fn complete_then_claim(
+        &self,
+        id: Uuid,
+        owner: &str,
+        result: &serde_json::Value,
+        next_lease_ms: Option<i64>,
+    ) -> Result<(bool, Option<Job>), StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
-        let row: Option<(String, String)> =
-            sqlx::query_as("SELECT result_key, kind FROM jobs WHERE id = $1")
-                .bind(id.to_string())
-                .fetch_optional(&mut *tx)
-                .await?;
-        let Some((key, kind)) = row else {
+        // The one-statement PostgreSQL path cannot write webhook events (their matching needs
+        // several reads), so it runs only while no webhook is registered. A webhook registered
+        // while a job is completing may miss that one job's end.
+        if self.backend() == Backend::Postgres && !crate::webhooks::any_registered(self).await? {
+            return self
+                .complete_then_claim_postgres(id, owner, result, next_lease_ms, now)
+                .await;
+        }
+        let (_turn, mut tx) = self.begin_queue_write().await?;
+        // The result row takes its key and kind from the job row in the same statement.
+        // (SQLite parses `ON CONFLICT` after `INSERT … SELECT` as an upsert only when the
+        // SELECT has a WHERE clause, which this one has.)
+        let written = sqlx::query(
+            "INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
+             SELECT result_key, kind, id, $1, $2, $3 FROM jobs WHERE id = $4 \
+             ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, updated_ms = excluded.updated_ms",
+        )
+        .bind(result.to_string())
+        .bind(now)
+        .bind(now)
+        .bind(id.to_string())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if written == 0 {
             return Err(StoreError::NotFound {
                 entity: "job",
                 id: id.to_string(),
             });
-        };
-        sqlx::query(
-            "INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) VALUES ($1, $2, $3, $4, $5, $6) \
-             ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, updated_ms = excluded.updated_ms",
-        )
-        .bind(&key)
-        .bind(&kind)
-        .bind(id.to_string())
-        .bind(result.to_string())
-        .bind(now)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
+        }
         let n = sqlx::query(
             "UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
              finished_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
@@ -431,8 +707,76 @@ impl Store {
         if n == 1 {
             crate::webhooks::record_job_end(&mut tx, id).await?;
         }
+        let next = match next_lease_ms {
+            Some(lease_ms) => claim_row(self.backend(), &mut *tx, owner, lease_ms, now).await?,
+            None => None,
+        };
         tx.commit().await?;
-        Ok(n == 1)
+        Ok((n == 1, next.as_ref().map(job_from_row).transpose()?))
+    }
+
+    /// [`Store::complete_then_claim`] on PostgreSQL: the same three writes as data-modifying
+    /// CTEs of one statement, which is its own transaction. This is the one place where the
+    /// two backends run different SQL for the same step, for a measured reason: each round
+    /// trip inside a transaction costs a network hop and, on a busy machine, a scheduling
+    /// delay of both processes, and this is the statement every successful job goes
+    /// through (five round trips become one; see `orchesis bench queue`). SQLite has no
+    /// data-modifying CTEs and no network hop. All CTEs see one snapshot: the result row reads
+    /// the job row as it was before `done` changed it, and `next` cannot pick the job being
+    /// completed (it is running). The contract suite runs both paths.
+    async fn complete_then_claim_postgres(
+        &self,
+        id: Uuid,
+        owner: &str,
+        result: &serde_json::Value,
+        next_lease_ms: Option<i64>,
+        now: i64,
+    ) -> Result<(bool, Option<Job>), StoreError> {
+        let next = if next_lease_ms.is_some() {
+            format!(
+                "UPDATE jobs SET state = 'running', lease_owner = $4, lease_expires_ms = $5, heartbeat_ms = $2, \
+                 attempts = attempts + 1, updated_ms = $2 \
+                 WHERE EXISTS (SELECT 1 FROM jobs WHERE id = $3) AND state = 'queued' AND id = \
+                 (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $2 \
+                 ORDER BY priority DESC, id LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING {JOB_COLUMNS}"
+            )
+        } else {
+            // Typed like the claim's RETURNING, with no row.
+            format!("SELECT {JOB_COLUMNS} FROM jobs WHERE FALSE AND $5::BIGINT IS NULL")
+        };
+        let sql = format!(
+            "WITH done AS (\
+                UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
+                finished_ms = $2, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running' RETURNING id\
+             ), written AS (\
+                INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
+                SELECT result_key, kind, id, $1, $2, $2 FROM jobs WHERE id = $3 \
+                ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, \
+                updated_ms = excluded.updated_ms RETURNING key\
+             ), next AS ({next}) \
+             SELECT (SELECT COUNT(*) FROM written) AS n_written, (SELECT COUNT(*) FROM done) AS n_done, next.* \
+             FROM (SELECT 1) AS one LEFT JOIN next ON TRUE"
+        );
+        let row = sqlx::query(&sql)
+            .bind(result.to_string())
+            .bind(now)
+            .bind(id.to_string())
+            .bind(owner)
+            .bind(now + next_lease_ms.unwrap_or(0))
+            .fetch_one(self.pool())
+            .await?;
+        if row.try_get::<i64, _>("n_written")? == 0 {
+            return Err(StoreError::NotFound {
+                entity: "job",
+                id: id.to_string(),
+            });
+        }
+        let succeeded = row.try_get::<i64, _>("n_done")? == 1;
+        let next = match row.try_get::<Option<String>, _>("id")? {
+            Some(_) => Some(job_from_row(&row)?),
+            None => None,
+        };
+        Ok((succeeded, next))
     }
 
     /// Records a failed attempt: back to `queued` after a backoff, or `dead` once the job has
@@ -448,7 +792,7 @@ impl Store {
         retryable: bool,
     ) -> Result<Option<JobState>, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let row: Option<(i64, i64)> = sqlx::query_as(
             "SELECT attempts, max_attempts FROM jobs WHERE id = $1 AND lease_owner = $2 AND state = 'running'",
         )
@@ -492,7 +836,7 @@ impl Store {
     /// used up, keeping their last error). Returns how many were touched.
     pub async fn requeue_expired(&self) -> Result<u64, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let rows = sqlx::query(
             "UPDATE jobs SET state = CASE WHEN attempts >= max_attempts THEN 'dead' ELSE 'queued' END, \
              last_error = COALESCE(last_error, 'the worker stopped renewing its lease'), \
@@ -513,15 +857,45 @@ impl Store {
                 crate::webhooks::record_job_end(&mut tx, id).await?;
             }
         }
+        let n = rows.len() as u64;
+        if n > 0 {
+            self.announce(&mut tx).await?;
+        }
         tx.commit().await?;
-        Ok(rows.len() as u64)
+        self.wake_local(n as usize);
+        Ok(n)
+    }
+
+    /// Gives a running job back to the queue because its worker is shutting down: runnable
+    /// at once, and the attempt it was on is not counted (it did not fail). Only the lease
+    /// holder can; returns whether it did.
+    pub async fn release(&self, id: Uuid, owner: &str) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let (_turn, mut tx) = self.begin_queue_write().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET state = 'queued', attempts = attempts - 1, lease_owner = NULL, lease_expires_ms = NULL, \
+             run_after_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id.to_string())
+        .bind(owner)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if n > 0 {
+            self.announce(&mut tx).await?;
+        }
+        tx.commit().await?;
+        self.wake_local(n as usize);
+        Ok(n == 1)
     }
 
     /// Cancels a job that has not finished. A running job's worker learns of it at its next
     /// heartbeat.
     pub async fn cancel_job(&self, actor: &str, id: Uuid) -> Result<Job, StoreError> {
         let now = now_ms();
-        let mut tx = self.begin_write().await?;
+        let (_turn, mut tx) = self.begin_queue_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET state = 'cancelled', lease_owner = NULL, lease_expires_ms = NULL, finished_ms = $1, \
              updated_ms = $2 WHERE id = $3 AND state IN ('queued', 'running')",
@@ -587,6 +961,42 @@ impl Store {
                 .await?;
         data.map(|d| serde_json::from_str(&d).map_err(corrupt))
             .transpose()
+    }
+
+    /// Which job last wrote the result under `key`, and when it was first and last written.
+    pub async fn job_result_meta(&self, key: &str) -> Result<Option<ResultMeta>, StoreError> {
+        let row: Option<(String, i64, i64)> =
+            sqlx::query_as("SELECT job_id, created_ms, updated_ms FROM job_results WHERE key = $1")
+                .bind(key)
+                .fetch_optional(self.pool())
+                .await?;
+        row.map(|(job_id, created, updated)| {
+            Ok(ResultMeta {
+                job_id: Uuid::parse_str(&job_id).map_err(corrupt)?,
+                created_at: Timestamp(created),
+                updated_at: Timestamp(updated),
+            })
+        })
+        .transpose()
+    }
+
+    /// Number of jobs per (state, kind), for the queue-depth metric. Pairs without jobs
+    /// are absent.
+    pub async fn job_depth(&self) -> Result<Vec<(JobState, JobKind, i64)>, StoreError> {
+        let rows: Vec<(String, String, i64)> = sqlx::query_as(
+            "SELECT state, kind, COUNT(*) FROM jobs GROUP BY state, kind ORDER BY state, kind",
+        )
+        .fetch_all(self.pool())
+        .await?;
+        rows.into_iter()
+            .map(|(state, kind, n)| {
+                Ok((
+                    state.parse().map_err(corrupt)?,
+                    kind.parse().map_err(corrupt)?,
+                    n,
+                ))
+            })
+            .collect()
     }
 
     /// Number of jobs per state, and the number of result rows (for tests and metrics).

@@ -279,13 +279,14 @@ impl Store {
         }
         put_blob_tx(&mut tx, sha256, size).await?;
         let record = Self::insert_tx(&mut tx, actor, data).await?;
-        Self::enqueue_follow_up(&mut tx, actor, &record).await?;
+        let woken = self.enqueue_follow_up(&mut tx, actor, &record).await?;
         sqlx::query("UPDATE uploads SET asset_id = $1 WHERE id = $2")
             .bind(record.id.to_string())
             .bind(id.to_string())
             .execute(&mut *tx)
             .await?;
         tx.commit().await?;
+        self.wake_local(woken);
         Ok(record)
     }
 
@@ -322,26 +323,29 @@ impl Store {
         }
         put_blob_tx(&mut tx, &data.sha256, data.size).await?;
         let record = Self::insert_tx(&mut tx, actor, data).await?;
-        Self::enqueue_follow_up(&mut tx, actor, &record).await?;
+        let woken = self.enqueue_follow_up(&mut tx, actor, &record).await?;
         tx.commit().await?;
+        self.wake_local(woken);
         Ok((record, true))
     }
 
     /// Enqueues what a new asset needs, in the transaction that creates it: a mocap asset is
     /// imported into a motion, a calibration into the take's cameras.
     async fn enqueue_follow_up(
+        &self,
         tx: &mut sqlx::Transaction<'static, sqlx::Any>,
         actor: &str,
         asset: &Record<AssetData>,
-    ) -> Result<(), StoreError> {
+    ) -> Result<usize, StoreError> {
         if matches!(asset.data.kind, AssetKind::Mocap | AssetKind::Calibration) {
-            Self::enqueue_tx(
+            self.enqueue_tx(
                 tx,
                 actor,
                 crate::jobs::import_job(asset.id, asset.data.take_id, &asset.data.sha256),
             )
             .await?;
+            return Ok(1);
         }
-        Ok(())
+        Ok(0)
     }
 }
