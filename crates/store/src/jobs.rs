@@ -8,6 +8,14 @@
 //! last error. Results are keyed by (kind, input hashes, parameters, algorithm version), so a
 //! re-run writes the same result row again rather than a second one.
 //!
+//! Lookups by id name no other indexed column. A lease owner is set exactly while a job is
+//! `running` (the claim sets it; every way out of `running` clears it), so an owner check
+//! needs no `state = 'running'` beside it; and the claim's outer `UPDATE` needs no
+//! `state = 'queued'`, because its subquery locked the row and rechecked that condition on
+//! the row's latest version. This matters on PostgreSQL: a plan cached while the table was
+//! small may otherwise look the row up through a `state`-led index and scan every row in
+//! that state (or every dead entry left by jobs that passed through it) for each job.
+//!
 //! Wake-ups: whenever a job becomes runnable now (enqueue, lease expiry, release at
 //! shutdown) the store wakes this process's idle workers through [`Store::job_wake`], and on
 //! PostgreSQL also sends `NOTIFY orchesis_jobs` in the same transaction, which other
@@ -328,7 +336,7 @@ where
     let sql = format!(
         "UPDATE jobs SET state = 'running', lease_owner = $1, lease_expires_ms = $2, heartbeat_ms = $3, \
          attempts = attempts + 1, updated_ms = $4 \
-         WHERE state = 'queued' AND id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
+         WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
          ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
     );
     Ok(sqlx::query(&sql)
@@ -620,7 +628,7 @@ impl Store {
         let n = sqlx::query(
             "UPDATE jobs SET lease_expires_ms = $1, heartbeat_ms = $2, progress_done = $3, progress_total = $4, \
              progress_stage = $5, progress_message = $6, updated_ms = $7 \
-             WHERE id = $8 AND lease_owner = $9 AND state = 'running'",
+             WHERE id = $8 AND lease_owner = $9",
         )
         .bind(now + lease_ms)
         .bind(now)
@@ -695,7 +703,7 @@ impl Store {
         }
         let n = sqlx::query(
             "UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
-             finished_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
+             finished_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4",
         )
         .bind(now)
         .bind(now)
@@ -736,7 +744,7 @@ impl Store {
             format!(
                 "UPDATE jobs SET state = 'running', lease_owner = $4, lease_expires_ms = $5, heartbeat_ms = $2, \
                  attempts = attempts + 1, updated_ms = $2 \
-                 WHERE EXISTS (SELECT 1 FROM jobs WHERE id = $3) AND state = 'queued' AND id = \
+                 WHERE EXISTS (SELECT 1 FROM jobs WHERE id = $3) AND id = \
                  (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $2 \
                  ORDER BY priority DESC, id LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING {JOB_COLUMNS}"
             )
@@ -747,7 +755,7 @@ impl Store {
         let sql = format!(
             "WITH done AS (\
                 UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
-                finished_ms = $2, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running' RETURNING id\
+                finished_ms = $2, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 RETURNING id\
              ), written AS (\
                 INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
                 SELECT result_key, kind, id, $1, $2, $2 FROM jobs WHERE id = $3 \
@@ -794,7 +802,7 @@ impl Store {
         let now = now_ms();
         let (_turn, mut tx) = self.begin_queue_write().await?;
         let row: Option<(i64, i64)> = sqlx::query_as(
-            "SELECT attempts, max_attempts FROM jobs WHERE id = $1 AND lease_owner = $2 AND state = 'running'",
+            "SELECT attempts, max_attempts FROM jobs WHERE id = $1 AND lease_owner = $2",
         )
         .bind(id.to_string())
         .bind(owner)
@@ -874,7 +882,7 @@ impl Store {
         let (_turn, mut tx) = self.begin_queue_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET state = 'queued', attempts = attempts - 1, lease_owner = NULL, lease_expires_ms = NULL, \
-             run_after_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 AND state = 'running'",
+             run_after_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4",
         )
         .bind(now)
         .bind(now)
