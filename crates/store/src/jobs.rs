@@ -732,6 +732,14 @@ impl Store {
     /// data-modifying CTEs and no network hop. All CTEs see one snapshot: the result row reads
     /// the job row as it was before `done` changed it, and `next` cannot pick the job being
     /// completed (it is running). The contract suite runs both paths.
+    ///
+    /// Order matters, and PostgreSQL does not promise one between CTEs, so the `LATERAL`
+    /// join makes `next` run only after `done` has. The claim's `FOR UPDATE SKIP LOCKED` can
+    /// lock a row it then does not return (a row that looked queued in a statement snapshot
+    /// taken before its claim committed, and fails the recheck) and keeps that lock until
+    /// commit. Had `next` run first, two completions could each hold such a lock on the job
+    /// the other was completing and wait for each other: the bench hit that deadlock. With
+    /// `done` first, a statement that waits on a job's row holds no other job row yet.
     async fn complete_then_claim_postgres(
         &self,
         id: Uuid,
@@ -762,8 +770,10 @@ impl Store {
                 ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, \
                 updated_ms = excluded.updated_ms RETURNING key\
              ), next AS ({next}) \
-             SELECT (SELECT COUNT(*) FROM written) AS n_written, (SELECT COUNT(*) FROM done) AS n_done, next.* \
-             FROM (SELECT 1) AS one LEFT JOIN next ON TRUE"
+             SELECT d.n_done, w.n_written, nx.* \
+             FROM (SELECT COUNT(*) AS n_done FROM done) AS d \
+             CROSS JOIN (SELECT COUNT(*) AS n_written FROM written) AS w \
+             LEFT JOIN LATERAL (SELECT * FROM next WHERE d.n_done >= 0) AS nx ON TRUE"
         );
         let row = sqlx::query(&sql)
             .bind(result.to_string())
