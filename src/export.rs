@@ -62,6 +62,30 @@ impl ExportFormat {
     /// Writes `m` in this format. `name` is the take's name, recorded where the format has a
     /// place for one (TRC's file name, MCAP's metadata).
     pub fn write<W: Write + Seek>(self, w: W, m: &Motion, name: &str) -> formats::Result<()> {
+        self.write_with_score(w, m, name, None)
+    }
+
+    /// [`ExportFormat::write`], with the motion's Laban score (the score JSON) where the format
+    /// has a place for it (MCAP's `/laban/score` channel).
+    pub fn write_with_score<W: Write + Seek>(
+        self,
+        w: W,
+        m: &Motion,
+        name: &str,
+        score: Option<serde_json::Value>,
+    ) -> formats::Result<()> {
+        self.write_full(w, m, name, score, Vec::new())
+    }
+
+    /// [`ExportFormat::write_with_score`], with the take's calibrated cameras for MCAP.
+    pub fn write_full<W: Write + Seek>(
+        self,
+        w: W,
+        m: &Motion,
+        name: &str,
+        score: Option<serde_json::Value>,
+        cameras: Vec<formats::calibration::Camera>,
+    ) -> formats::Result<()> {
         let mut out = BufWriter::with_capacity(1 << 20, w);
         match self {
             ExportFormat::Json => formats::json::write(&mut out, m)?,
@@ -70,6 +94,8 @@ impl ExportFormat {
             ExportFormat::Mcap => {
                 let mut opts = McapOptions::default();
                 opts.metadata.insert("name".into(), name.to_owned());
+                opts.score = score;
+                opts.cameras = cameras;
                 formats::mcap_export::write(&mut out, m, &opts)?;
             }
         }
@@ -93,5 +119,24 @@ impl FromStr for ExportFormat {
             .into_iter()
             .find(|f| f.name() == lower)
             .ok_or_else(|| format!("unknown export format `{s}`; expected json, bvh, trc or mcap"))
+    }
+}
+
+/// The take's camera record as the calibration model the MCAP writer draws (the inverse of the
+/// calibration import's mapping: the record holds the camera's pose in the world).
+pub fn camera_of(record: &store::model::CameraData) -> formats::calibration::Camera {
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    let r = &record.world_from_camera.rotation;
+    let world_from_camera = Rotation3::from_matrix(&Matrix3::from_row_slice(r));
+    let camera_from_world = world_from_camera.inverse();
+    let centre = Vector3::from_row_slice(&record.world_from_camera.translation);
+    formats::calibration::Camera {
+        name: record.name.clone(),
+        size: [record.width, record.height],
+        k: Matrix3::from_row_slice(&record.intrinsics),
+        distortion: record.distortion.clone(),
+        fisheye: false,
+        translation_m: -(camera_from_world * centre),
+        camera_from_world,
     }
 }

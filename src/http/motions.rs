@@ -202,9 +202,42 @@ async fn export(
                 256 * 1024,
             )),
             len,
-            record.data.sha256.clone(),
+            Some(record.data.sha256.clone()),
         )
     } else {
+        // MCAP carries the motion's Laban score too, once there is one.
+        let score = match (&record.data.score_sha256, format) {
+            (Some(sha), ExportFormat::Mcap) => {
+                let score_digest = Sha256Digest::from_hex(sha)
+                    .map_err(|e| ApiError::internal("score digest", e))?;
+                let (mut r, _) = state.blobs.open(&score_digest).await.map_err(blob_error)?;
+                let mut text = String::new();
+                tokio::io::AsyncReadExt::read_to_string(&mut r, &mut text)
+                    .await
+                    .map_err(|e| ApiError::internal("reading a score", e))?;
+                Some(
+                    serde_json::from_str::<serde_json::Value>(&text)
+                        .map_err(|e| ApiError::internal("reading a stored score", e))?,
+                )
+            }
+            _ => None,
+        };
+        let cameras: Vec<formats::calibration::Camera> = if format == ExportFormat::Mcap {
+            let filter = store::ListFilter {
+                take: Some(record.data.take_id),
+                ..Default::default()
+            };
+            state
+                .store
+                .list::<store::model::CameraData>(&filter, None, 1000)
+                .await?
+                .items
+                .iter()
+                .map(|c| crate::export::camera_of(&c.data))
+                .collect()
+        } else {
+            Vec::new()
+        };
         let (reader, _) = state.blobs.open(&digest).await.map_err(blob_error)?;
         let name = attachment_name(record, format);
         let rt = tokio::runtime::Handle::current();
@@ -215,7 +248,7 @@ async fn export(
             let mut tmp =
                 tempfile::tempfile().map_err(|e| ApiError::internal("export temp file", e))?;
             format
-                .write(&mut tmp, &imported.motion, &name)
+                .write_full(&mut tmp, &imported.motion, &name, score, cameras)
                 .map_err(|e| match e {
                     formats::Error::Unsupported { .. } => ApiError::new(
                         axum::http::StatusCode::NOT_ACCEPTABLE,
@@ -236,7 +269,10 @@ async fn export(
             .len();
         let file = tokio::fs::File::from_std(file);
         // The export is a pure function of the stored motion and the format.
-        let etag = format!("{}-{}", record.data.sha256, format.name());
+        // The export is a pure function of the stored motion and the format, except that MCAP
+        // also draws the take's current cameras and score: it gets no validator.
+        let etag = (format != ExportFormat::Mcap)
+            .then(|| format!("{}-{}", record.data.sha256, format.name()));
         (
             Body::from_stream(tokio_util::io::ReaderStream::with_capacity(
                 file,
@@ -253,7 +289,7 @@ async fn export(
         header::CONTENT_TYPE,
         HeaderValue::from_static(format.media_type()),
     );
-    if let Ok(v) = HeaderValue::from_str(&format!("\"{etag}\"")) {
+    if let Some(Ok(v)) = etag.map(|e| HeaderValue::from_str(&format!("\"{e}\""))) {
         h.insert(header::ETAG, v);
     }
     if let Ok(v) = HeaderValue::from_str(&format!(

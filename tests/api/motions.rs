@@ -216,6 +216,24 @@ async fn upload_imports_and_exports(backend: Backend) {
         .get_json(&format!("/api/v1/motions/{id}/score.pdf"), &server.admin)
         .await;
     assert_eq!((s, body["code"].as_str()), (404, Some("not-found")));
+    // Once notated, the MCAP export carries the score on its own channel.
+    let r = server
+        .client
+        .get(server.url(&format!("/api/v1/motions/{id}.mcap")))
+        .bearer_auth(&server.admin)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let mcap_bytes = r.bytes().await.unwrap();
+    let scores: Vec<Value> = mcap::MessageStream::new(&mcap_bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == "/laban/score")
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
+        .collect();
+    assert_eq!(scores.len(), 1);
+    assert_eq!(scores[0]["symbols"], score["symbols"]);
 
     // Importing again with the same parameters replaces the motion rather than adding one.
     let (s, again) = server
@@ -393,6 +411,38 @@ async fn calibration_upload_creates_and_updates_cameras() {
     assert_eq!(front2["id"], front["id"]);
     assert_eq!(front2["world_from_camera"]["translation"][2], -6.0);
     assert_eq!(front2["version"], 2);
+
+    // A motion of this take exports to MCAP with the take's cameras.
+    let (_, bytes) = bvh_bytes(30);
+    let mocap = put(&server, &take, "short.bvh", "mocap", bytes).await;
+    let job = import_job(&server, mocap["id"].as_str().unwrap()).await;
+    assert_eq!(job["state"], "succeeded", "{job}");
+    let (_, page) = server
+        .get_json(&format!("/api/v1/motions?take={take}"), &server.admin)
+        .await;
+    let motion_id = page["items"][0]["id"].as_str().unwrap().to_owned();
+    let r = server
+        .client
+        .get(server.url(&format!("/api/v1/motions/{motion_id}.mcap")))
+        .bearer_auth(&server.admin)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let mcap_bytes = r.bytes().await.unwrap();
+    let calibrations: Vec<Value> = mcap::MessageStream::new(&mcap_bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic.ends_with("/calibration"))
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
+        .collect();
+    assert_eq!(calibrations.len(), 2);
+    let front_cal = calibrations
+        .iter()
+        .find(|c| c["frame_id"] == "camera/front")
+        .unwrap();
+    assert_eq!(front_cal["K"][0], 1400.0);
+    assert_eq!(front_cal["width"], 1920);
 
     // A calibration that does not parse fails its import, naming the file.
     let bad = put(
