@@ -62,22 +62,11 @@ impl ExportFormat {
     /// Writes `m` in this format. `name` is the take's name, recorded where the format has a
     /// place for one (TRC's file name, MCAP's metadata).
     pub fn write<W: Write + Seek>(self, w: W, m: &Motion, name: &str) -> formats::Result<()> {
-        self.write_with_score(w, m, name, None)
+        self.write_full(w, m, name, None, Vec::new())
     }
 
-    /// [`ExportFormat::write`], with the motion's Laban score (the score JSON) where the format
-    /// has a place for it (MCAP's `/laban/score` channel).
-    pub fn write_with_score<W: Write + Seek>(
-        self,
-        w: W,
-        m: &Motion,
-        name: &str,
-        score: Option<serde_json::Value>,
-    ) -> formats::Result<()> {
-        self.write_full(w, m, name, score, Vec::new())
-    }
-
-    /// [`ExportFormat::write_with_score`], with the take's calibrated cameras for MCAP.
+    /// [`ExportFormat::write`], with what MCAP can carry besides the motion: the motion's Laban
+    /// score (the score JSON, on `/laban/score`) and the take's calibrated cameras.
     pub fn write_full<W: Write + Seek>(
         self,
         w: W,

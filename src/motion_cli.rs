@@ -30,26 +30,36 @@ pub fn read_file(
     Ok((format, imported))
 }
 
-/// Writes `m` to `out` in `format`, through a temporary file beside it so that a failed export
-/// never leaves a half-written file under the requested name.
-pub fn write_file(out: &Path, format: ExportFormat, m: &Motion) -> anyhow::Result<()> {
+/// Writes `out` through a temporary file beside it, renamed into place only once `write`
+/// succeeded, so that a failed write never leaves a half-written file under the requested name.
+fn write_beside(
+    out: &Path,
+    write: impl FnOnce(&std::fs::File) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let dir = match out.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
     let tmp = tempfile::NamedTempFile::new_in(dir)
         .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
+    write(tmp.as_file())?;
+    tmp.persist(out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
+/// Writes `m` to `out` in `format` (see [`write_beside`]).
+pub fn write_file(out: &Path, format: ExportFormat, m: &Motion) -> anyhow::Result<()> {
     let name = out
         .file_stem()
         .and_then(|n| n.to_str())
         .unwrap_or("motion")
         .to_owned();
-    format
-        .write(tmp.as_file(), m, &name)
-        .with_context(|| format!("writing {format}"))?;
-    tmp.persist(out)
-        .with_context(|| format!("writing {}", out.display()))?;
-    Ok(())
+    write_beside(out, |file| {
+        format
+            .write(file, m, &name)
+            .with_context(|| format!("writing {format}"))
+    })
 }
 
 /// A one-object summary of a motion, as `motion info --json` prints it.
@@ -135,18 +145,11 @@ pub fn run(command: MotionCommand) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Writes `bytes` to `out` through a temporary file beside it.
+/// Writes `bytes` to `out` (see [`write_beside`]).
 fn write_bytes(out: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = match out.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)
-        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
-    std::io::Write::write_all(&mut tmp, bytes)?;
-    tmp.persist(out)
-        .with_context(|| format!("writing {}", out.display()))?;
-    Ok(())
+    write_beside(out, |mut file| {
+        Ok(std::io::Write::write_all(&mut file, bytes)?)
+    })
 }
 
 pub fn laban(command: LabanCommand) -> anyhow::Result<()> {

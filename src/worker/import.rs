@@ -62,11 +62,9 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
     let (mut reader, _len) = rt
         .block_on(blobs.open(&digest))
         .map_err(|e| JobError::Retryable(format!("opening the asset's blob: {e}")))?;
-    let mut head = vec![0u8; 4096];
-    let n = rt
-        .block_on(read_up_to(&mut reader, &mut head))
+    let mut head = Vec::with_capacity(4096);
+    rt.block_on((&mut reader).take(4096).read_to_end(&mut head))
         .map_err(|e| JobError::Retryable(format!("reading the asset's blob: {e}")))?;
-    head.truncate(n);
     let file_name = asset
         .data
         .original_name
@@ -156,22 +154,6 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         "joints": record.data.joint_count,
         "warnings": record.data.warnings,
     }))
-}
-
-/// Reads until `buf` is full or the reader ends; returns the bytes read.
-async fn read_up_to(
-    r: &mut (impl tokio::io::AsyncRead + Unpin),
-    buf: &mut [u8],
-) -> std::io::Result<usize> {
-    let mut filled = 0;
-    while filled < buf.len() {
-        let n = r.read(&mut buf[filled..]).await?;
-        if n == 0 {
-            break;
-        }
-        filled += n;
-    }
-    Ok(filled)
 }
 
 /// Calibration files are small: larger ones are not calibrations.

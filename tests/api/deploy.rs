@@ -209,9 +209,8 @@ fn check_process(p: &Process) -> Vec<String> {
         if key == "ORCHESIS_LOG" || known.contains(key) {
             continue;
         }
-        // `--blob-url`/ORCHESIS_BLOB_URL is added by the S3 blob backend, built on another
-        // branch at the same time as this file; until that is merged the variable is unknown
-        // to the CLI, and this is the one variable allowed to be.
+        // ORCHESIS_BLOB_URL is a real flag now (it is in `known`), so nothing reaches this;
+        // kept so a compose variable the CLI does not read fails loudly with its name.
         assert_eq!(
             key,
             "ORCHESIS_BLOB_URL",

@@ -167,6 +167,20 @@ impl TestServer {
         take["id"].as_str().expect("id").to_owned()
     }
 
+    /// Polls `GET /api/v1/jobs/{id}` until the job is in state `want` (up to 15 s).
+    pub async fn wait_for_job(&self, id: &str, want: &str) -> Value {
+        for _ in 0..300 {
+            let (_, job) = self
+                .get_json(&format!("/api/v1/jobs/{id}"), &self.admin)
+                .await;
+            if job["state"] == want {
+                return job;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+        panic!("job {id} never became {want}");
+    }
+
     /// Stops the server and removes its scratch database.
     pub async fn stop(mut self) {
         if let Some(tx) = self.stop.take() {

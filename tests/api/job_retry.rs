@@ -1,24 +1,9 @@
 //! `POST /api/v1/jobs/{id}/retry`: a job that ended without success runs again with fresh
 //! attempts; one that is queued, running or succeeded cannot be retried.
 
-use std::time::Duration;
-
-use serde_json::{Value, json};
+use serde_json::json;
 
 use crate::helpers::{Backend, TestServer};
-
-async fn wait_for(server: &TestServer, id: &str, want: &str) -> Value {
-    for _ in 0..300 {
-        let (_, job) = server
-            .get_json(&format!("/api/v1/jobs/{id}"), &server.admin)
-            .await;
-        if job["state"] == want {
-            return job;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("job {id} never became {want}");
-}
 
 #[tokio::test]
 async fn dead_jobs_can_be_retried_finished_ones_cannot() {
@@ -33,7 +18,7 @@ async fn dead_jobs_can_be_retried_finished_ones_cannot() {
         )
         .await;
     let id = job["id"].as_str().unwrap().to_owned();
-    let dead = wait_for(&server, &id, "dead").await;
+    let dead = server.wait_for_job(&id, "dead").await;
     assert_eq!(dead["attempts"], 1);
 
     let read = server.token(&["read"]).await;
@@ -51,7 +36,7 @@ async fn dead_jobs_can_be_retried_finished_ones_cannot() {
     assert_eq!(s, 200, "{again}");
     assert_eq!(again["attempts"], 0);
     assert!(["queued", "running", "dead"].contains(&again["state"].as_str().unwrap()));
-    let dead = wait_for(&server, &id, "dead").await;
+    let dead = server.wait_for_job(&id, "dead").await;
     assert_eq!(
         dead["attempts"], 1,
         "a fresh set of attempts, used again: {dead}"
@@ -61,7 +46,7 @@ async fn dead_jobs_can_be_retried_finished_ones_cannot() {
         .post_json("/api/v1/jobs", &json!({"kind": "noop"}), &server.admin)
         .await;
     let ok_id = ok["id"].as_str().unwrap().to_owned();
-    wait_for(&server, &ok_id, "succeeded").await;
+    server.wait_for_job(&ok_id, "succeeded").await;
     let (s, body) = server
         .post_json(
             &format!("/api/v1/jobs/{ok_id}/retry"),

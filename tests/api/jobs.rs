@@ -6,25 +6,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use orchesis::worker::{PoolConfig, RunOutcome, Worker, run_pool};
-use serde_json::{Value, json};
+use serde_json::json;
 use store::Store;
 use store::jobs::{JobKind, JobState, NewJob};
 use store::testing::{POSTGRES_URL_VAR, ScratchDb};
 
 use crate::helpers::{Backend, TestServer};
-
-async fn wait_for(server: &TestServer, id: &str, want: &str) -> Value {
-    for _ in 0..200 {
-        let (_, job) = server
-            .get_json(&format!("/api/v1/jobs/{id}"), &server.admin)
-            .await;
-        if job["state"] == want {
-            return job;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("job {id} never became {want}");
-}
 
 #[tokio::test]
 async fn jobs_run_report_progress_and_results() {
@@ -57,7 +44,7 @@ async fn jobs_run_report_progress_and_results() {
         .expect("the stream ends")
         .unwrap();
     assert!(text.contains("event: done"), "{text}");
-    let done = wait_for(&server, &id, "succeeded").await;
+    let done = server.wait_for_job(&id, "succeeded").await;
     assert_eq!(done["attempts"], 1);
     let (s, result) = server
         .get_json(&format!("/api/v1/jobs/{id}/result"), &server.admin)
@@ -81,7 +68,9 @@ async fn jobs_run_report_progress_and_results() {
     let (_, job) = server
         .post_json("/api/v1/jobs", &json!({"kind": "estimate"}), &server.admin)
         .await;
-    let failed = wait_for(&server, job["id"].as_str().unwrap(), "failed").await;
+    let failed = server
+        .wait_for_job(job["id"].as_str().unwrap(), "failed")
+        .await;
     assert_eq!(failed["attempts"], 1);
     assert!(
         failed["last_error"]
@@ -115,14 +104,16 @@ async fn poison_job_dies_after_max_attempts_others_unaffected() {
             .await;
         others.push(j["id"].as_str().unwrap().to_owned());
     }
-    let dead = wait_for(&server, poison["id"].as_str().unwrap(), "dead").await;
+    let dead = server
+        .wait_for_job(poison["id"].as_str().unwrap(), "dead")
+        .await;
     assert_eq!(dead["attempts"], 3, "exactly max attempts");
     assert!(
         dead["last_error"].as_str().unwrap().contains("panicked"),
         "{dead}"
     );
     for id in &others {
-        wait_for(&server, id, "succeeded").await;
+        server.wait_for_job(id, "succeeded").await;
     }
     // The server survived the panics.
     let r = server
@@ -151,7 +142,7 @@ async fn cancel_stops_a_running_job() {
         )
         .await;
     let id = job["id"].as_str().unwrap().to_owned();
-    wait_for(&server, &id, "running").await;
+    server.wait_for_job(&id, "running").await;
     let (s, j) = server
         .post_json(
             &format!("/api/v1/jobs/{id}/cancel"),
@@ -164,9 +155,11 @@ async fn cancel_stops_a_running_job() {
     let (_, next) = server
         .post_json("/api/v1/jobs", &json!({"kind": "noop"}), &server.admin)
         .await;
-    wait_for(&server, next["id"].as_str().unwrap(), "succeeded").await;
+    server
+        .wait_for_job(next["id"].as_str().unwrap(), "succeeded")
+        .await;
     assert_eq!(
-        wait_for(&server, &id, "cancelled").await["state"],
+        server.wait_for_job(&id, "cancelled").await["state"],
         "cancelled"
     );
     server.stop().await;
@@ -315,9 +308,13 @@ async fn metrics_show_queue_depth_durations_and_retries() {
             &server.admin,
         )
         .await;
-    wait_for(&server, ok["id"].as_str().unwrap(), "succeeded").await;
+    server
+        .wait_for_job(ok["id"].as_str().unwrap(), "succeeded")
+        .await;
     // The first failure is retried after a backoff of 0.5–1 s; wait for the dead letter.
-    wait_for(&server, failing["id"].as_str().unwrap(), "dead").await;
+    server
+        .wait_for_job(failing["id"].as_str().unwrap(), "dead")
+        .await;
     let text = server
         .client
         .get(server.url("/metrics"))
