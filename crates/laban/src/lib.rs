@@ -1,5 +1,6 @@
 //! Labanotation for Orchesis: the score model ([`Score`], versioned JSON), generation of a score
-//! from a motion ([`notate`]), the Laban query language ([`query`]) and SVG staves ([`render_svg`]).
+//! from a motion ([`notate`]), the Laban query language ([`query`]), retrieval by symbols ([`index`]) and SVG staves
+//! ([`render_svg`]).
 //! Pure compute: no I/O, no clock, no threads, nothing of sqlx or axum.
 //!
 //! # The score JSON (version 1)
@@ -28,12 +29,14 @@
 //! keeps the position the column was left in. Beats are on a half-beat grid from the first frame;
 //! milliseconds are exact. `frames[]` is the per-frame track before segmentation.
 
+pub mod index;
 pub mod notate;
 pub mod query;
 mod svg;
 
 mod score;
 
+pub use index::{Hit, Index, IndexStats, MatchedSymbol, Tokens, TokensError};
 pub use notate::{NotateError, NotateOptions, notate};
 pub use score::{
     Direction, FrameSample, Jump, Keyframe, Level, Meter, Part, Pose, Rotation, SCORE_VERSION,
