@@ -8,6 +8,7 @@ pub mod export;
 pub mod http;
 pub mod metrics;
 pub mod motion_cli;
+pub mod search;
 pub mod state;
 pub mod webhook;
 pub mod worker;
@@ -90,6 +91,7 @@ pub async fn build_state(args: &config::ServeArgs) -> anyhow::Result<AppState> {
         metrics: Arc::new(metrics::Metrics::default()),
         upload_slots: Arc::new(tokio::sync::Semaphore::new(args.max_concurrent_uploads)),
         job_wake: store.job_wake(),
+        search: search::SearchIndex::default(),
         store,
     })
 }
@@ -147,6 +149,25 @@ pub async fn serve(
             }
         })
     };
+    // Load the search index now, not at the first search, and keep it near the store's state.
+    let indexer = {
+        let state = state.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(10));
+            loop {
+                tick.tick().await;
+                let started = std::time::Instant::now();
+                match state.search.refresh(&state.store).await {
+                    Ok(n) => tracing::debug!(
+                        scores = n,
+                        ms = started.elapsed().as_millis() as u64,
+                        "search index current"
+                    ),
+                    Err(e) => tracing::warn!(error = %e, "refreshing the search index failed"),
+                }
+            }
+        })
+    };
     let store = state.store.clone();
     let server = axum::serve(listener, app(state))
         .with_graceful_shutdown(shutdown)
@@ -162,6 +183,7 @@ pub async fn serve(
         }
     };
     sweeper.abort();
+    indexer.abort();
     let _ = workers.await;
     let _ = webhooks.await;
     store.close().await;

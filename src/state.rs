@@ -46,4 +46,6 @@ pub struct AppState {
     pub upload_slots: Arc<Semaphore>,
     /// Wakes this process's idle workers when a job is enqueued here.
     pub job_wake: Arc<tokio::sync::Notify>,
+    /// The in-memory Laban search index, kept current from the store.
+    pub search: crate::search::SearchIndex,
 }

@@ -6,6 +6,7 @@
 mod formats;
 mod geometry;
 pub mod ingest;
+mod laban;
 mod queue;
 
 use std::time::Instant;
@@ -101,7 +102,7 @@ pub fn time_runs<T>(runs: usize, mut f: impl FnMut() -> T) -> Timing {
 }
 
 /// The suites `orchesis bench` knows. Each suite module adds itself here.
-pub const SUITES: &[&str] = &["formats", "geometry", "ingest", "queue"];
+pub const SUITES: &[&str] = &["formats", "geometry", "ingest", "laban", "queue"];
 
 /// Runs the suite `args` names; `--quick` shrinks run counts (for smoke tests in CI).
 pub fn run_suite(args: &crate::config::BenchArgs) -> anyhow::Result<Vec<Record>> {
@@ -110,6 +111,7 @@ pub fn run_suite(args: &crate::config::BenchArgs) -> anyhow::Result<Vec<Record>>
         "formats" => Ok(formats::run(quick)),
         "geometry" => Ok(geometry::run(quick)),
         "ingest" => ingest::run(quick),
+        "laban" => Ok(laban::run(quick)),
         "queue" => queue::run(quick, args.database_url.as_deref()),
         other => anyhow::bail!(
             "unknown bench suite `{other}`; known suites: {}",

@@ -23,6 +23,12 @@ pub struct Problem {
     /// For validation errors: each bad field by JSON pointer.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub errors: Vec<FieldError>,
+    /// For syntax errors (Laban queries): the byte offset where the text went wrong.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position: Option<usize>,
+    /// For syntax errors: what the grammar allows at `position`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub expected: Option<String>,
 }
 
 #[derive(Debug)]
@@ -31,6 +37,8 @@ pub struct ApiError {
     pub code: &'static str,
     pub detail: String,
     pub errors: Vec<FieldError>,
+    /// Where a syntax error is, and what was expected there.
+    pub syntax: Option<Box<(usize, String)>>,
     /// Extra headers (e.g. `Tus-Resumable` on tus errors, `Retry-After`).
     pub headers: Vec<(header::HeaderName, HeaderValue)>,
 }
@@ -42,6 +50,7 @@ impl ApiError {
             code,
             detail: detail.into(),
             errors: Vec::new(),
+            syntax: None,
             headers: Vec::new(),
         }
     }
@@ -84,6 +93,12 @@ impl ApiError {
         e.headers
             .push((header::RETRY_AFTER, HeaderValue::from_static("5")));
         e
+    }
+
+    /// Marks a syntax error at byte `position`, where `expected` was expected.
+    pub fn with_syntax(mut self, position: usize, expected: impl Into<String>) -> Self {
+        self.syntax = Some(Box::new((position, expected.into())));
+        self
     }
 
     pub fn with_header(mut self, name: header::HeaderName, value: HeaderValue) -> Self {
@@ -129,6 +144,8 @@ impl IntoResponse for ApiError {
             status: self.status.as_u16(),
             detail: self.detail,
             errors: self.errors,
+            position: self.syntax.as_ref().map(|s| s.0),
+            expected: self.syntax.map(|s| s.1.clone()),
         };
         let body = serde_json::to_vec(&problem).unwrap_or_default();
         let mut response = (self.status, body).into_response();

@@ -9,6 +9,7 @@ mod meta;
 mod motions;
 pub mod openapi;
 mod resources;
+mod search;
 mod tokens;
 pub mod uploads;
 pub mod webhooks;
@@ -51,6 +52,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/v1/tokens/{id}/revoke", post(tokens::revoke))
         .route("/api/v1/audit", get(meta::audit))
         .route("/api/v1/jobs", get(jobs::list).post(jobs::create))
+        .route("/api/v1/search", get(search::get).post(search::post))
         .route("/api/v1/jobs/{id}", get(jobs::get))
         .route("/api/v1/jobs/{id}/cancel", post(jobs::cancel))
         .route("/api/v1/jobs/{id}/retry", post(jobs::retry))

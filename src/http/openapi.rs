@@ -507,6 +507,61 @@ fn build() -> OpenApi {
             .response("404", problem_response("No such motion"))
             .response("406", problem_response("The motion cannot be written in that format (e.g. marker positions as BVH)")),
     );
+    let search_ok = ResponseBuilder::new()
+        .description(
+            "Hits, best first: motion, take, window (`t_start_ms`, `t_end_ms`, `start_beat`, `end_beat`), \
+             `similarity` in [0, 1], `mirrored`, `tempo` and the matched `symbols`",
+        )
+        .content("application/json", ContentBuilder::new().build())
+        .build();
+    paths.add_path_operation(
+        "/api/v1/search",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("search")
+            .operation_id(Some("search"))
+            .summary(Some("Find motion by writing Laban symbols".to_owned()))
+            .description(Some(
+                "`q` is the query text, e.g. `right_arm: forward high 1, right middle 1 ; support: place low 2 \
+                 @mirror @tempo=0.7..1.4 @top=20 @where tradition=huaihua`. Tracks are parallel and start together; \
+                 durations are in beats (or `ms`)."
+                    .to_owned(),
+            ))
+            .parameter(
+                ParameterBuilder::new()
+                    .name("q")
+                    .parameter_in(ParameterIn::Query)
+                    .required(Required::True)
+                    .description(Some("The query text"))
+                    .schema(Some(ObjectBuilder::new().schema_type(Type::String))),
+            )
+            .response("200", search_ok.clone())
+            .response(
+                "400",
+                problem_response("The query does not parse: `position` and `expected` say where and what"),
+            ),
+    );
+    paths.add_path_operation(
+        "/api/v1/search",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("search")
+            .operation_id(Some("search_json"))
+            .summary(Some("The same search, with the query as JSON".to_owned()))
+            .request_body(Some(
+                RequestBodyBuilder::new()
+                    .required(Some(Required::True))
+                    .description(Some(
+                        "`{\"tracks\": [{\"part\": \"right_arm\", \"items\": [{\"sign\": \"direction\", \"dir\": \"forward\", \
+                         \"level\": \"high\", \"duration\": {\"beats\": 1}}]}], \"mirror\": false, \"tempo\": null, \"tol\": null, \
+                         \"top\": 20, \"filters\": []}`",
+                    ))
+                    .content("application/json", ContentBuilder::new().build())
+                    .build(),
+            ))
+            .response("200", search_ok)
+            .response("400", problem_response("Not a query, or a value out of range (`errors` names it)")),
+    );
     paths.add_path_operation(
         "/api/v1/motions/{id}/{file}",
         vec![HttpMethod::Get],

@@ -61,6 +61,8 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
     }
     ctx.report(2, 3, "storing");
     let json = score.to_json();
+    // The search index's view of the score, stored with it in one transaction.
+    let tokens = laban::Tokens::from_score(&score).encode();
     let store_err = |e: blob::BlobError| JobError::Retryable(format!("storing the score: {e}"));
     let info = rt
         .block_on(async {
@@ -76,6 +78,7 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         record.id,
         &info.digest.to_hex(),
         info.len as i64,
+        &tokens,
     ))
     .map_err(store_error)?;
     ctx.report(3, 3, "done");

@@ -16,5 +16,6 @@ mod jobs;
 mod motions;
 mod resources;
 mod s3;
+mod search;
 mod tus;
 mod webhooks;

@@ -27,7 +27,7 @@
 //! per level) add up, at most 1. A turn costs 0.25 per eighth of difference in the same rotation, else
 //! 1. An empty slot costs 1 against any sign.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 
 use crate::query::{Duration, Query, Sign};
 use crate::score::{Direction, Level, Part, Pose, Rotation, Score};
@@ -667,8 +667,8 @@ pub struct IndexStats {
 #[derive(Debug, Default)]
 pub struct Index {
     docs: Vec<Doc>,
-    by_key: HashMap<u128, u32>,
-    postings: HashMap<u32, Vec<Posting>>,
+    by_key: FxHashMap<u128, u32>,
+    postings: FxHashMap<u32, Vec<Posting>>,
     dead: usize,
     posting_count: usize,
 }
@@ -778,7 +778,7 @@ impl Index {
                 hits.extend(self.scan(&c, q, allow));
                 continue;
             }
-            let candidates = self.candidates(&grams, tol, (4 * top).max(64), allow);
+            let candidates = self.candidates(&grams, tol, (16 * top).max(256), allow);
             let qlen = c
                 .slots(NOMINAL_BEAT_MS)
                 .iter()
@@ -827,44 +827,50 @@ impl Index {
         allow: Allow<'_>,
     ) -> Vec<(u32, i64)> {
         let costs = costs();
-        let mut votes: Vec<u64> = Vec::new();
-        let mut mine: Vec<u64> = Vec::new();
+        // Votes per (document, bucket): the sum over query n-grams of the best match's weight,
+        // 1 for an exact n-gram, less for one within the tolerance.
+        let mut votes: FxHashMap<u64, f32> = FxHashMap::default();
+        let mut mine: Vec<(u64, f32)> = Vec::new();
         for (ch, toks, qslot) in grams {
             let support = is_support(*ch);
-            // Each query sign's neighbours within the tolerance.
-            let options: Vec<Vec<Tok>> = toks
+            // Each query sign's neighbours within the tolerance, with their costs.
+            let options: Vec<Vec<(Tok, f32)>> = toks
                 .iter()
                 .map(|&t| {
                     (0..ALPHABET as u8)
-                        .filter(|&s| {
-                            s != EMPTY && f64::from(costs.get(support, t, s)) <= tol + 1e-9
-                        })
+                        .filter(|&s| s != EMPTY)
+                        .map(|s| (s, costs.get(support, t, s)))
+                        .filter(|&(_, c)| f64::from(c) <= tol + 1e-9)
                         .collect()
                 })
                 .collect();
             mine.clear();
             let mut pick = vec![0usize; toks.len()];
+            let mut combo: Vec<Tok> = vec![EMPTY; toks.len()];
             loop {
-                let combo: Vec<Tok> = pick.iter().zip(&options).map(|(&i, o)| o[i]).collect();
+                let mut cost = 0.0f32;
+                for ((c, &i), o) in combo.iter_mut().zip(&pick).zip(&options) {
+                    *c = o[i].0;
+                    cost += o[i].1;
+                }
                 // Runs are collapsed, so an n-gram never repeats a token.
                 if combo.windows(2).all(|w| w[0] != w[1])
                     && let Some(list) = self.postings.get(&gram_key(*ch, &combo))
                 {
+                    let weight = 1.0 - cost / toks.len() as f32;
                     for p in list {
                         let offset = i64::from(p.slot) - qslot;
                         let b = offset.div_euclid(BUCKET / 2);
                         // Two overlapping buckets of width BUCKET: b−1 and b.
                         for bucket in [b - 1, b] {
-                            mine.push((u64::from(p.doc) << 32) | ((bucket + (1 << 30)) as u64));
+                            let key = (u64::from(p.doc) << 32) | ((bucket + (1 << 30)) as u64);
+                            mine.push((key, weight));
                         }
                     }
                 }
                 // Next combination.
                 let mut i = 0;
-                loop {
-                    if i == pick.len() {
-                        break;
-                    }
+                while i < pick.len() {
                     pick[i] += 1;
                     if pick[i] < options[i].len() {
                         break;
@@ -876,23 +882,15 @@ impl Index {
                     break;
                 }
             }
-            // One vote per query n-gram and candidate.
-            mine.sort_unstable();
-            mine.dedup();
-            votes.extend_from_slice(&mine);
-        }
-        votes.sort_unstable();
-        let mut counted: Vec<(u32, u64)> = Vec::new();
-        let mut i = 0;
-        while i < votes.len() {
-            let mut j = i;
-            while j < votes.len() && votes[j] == votes[i] {
-                j += 1;
+            // One vote per query n-gram and candidate: its best weight.
+            mine.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)));
+            mine.dedup_by_key(|x| x.0);
+            for &(k, w) in &mine {
+                *votes.entry(k).or_insert(0.0) += w;
             }
-            counted.push(((j - i) as u32, votes[i]));
-            i = j;
         }
-        counted.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+        let mut counted: Vec<(f32, u64)> = votes.into_iter().map(|(k, w)| (w, k)).collect();
+        counted.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
         let mut out = Vec::with_capacity(limit);
         for (_, v) in counted {
             let doc = (v >> 32) as u32;

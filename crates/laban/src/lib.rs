@@ -32,6 +32,7 @@
 pub mod index;
 pub mod notate;
 pub mod query;
+pub mod random;
 mod svg;
 
 mod score;

@@ -13,6 +13,7 @@ mod error;
 pub mod jobs;
 pub mod model;
 mod motions;
+mod scores;
 pub mod testing;
 mod tokens;
 mod uploads;
@@ -30,6 +31,7 @@ use tokio::sync::Notify;
 
 pub use entity::{Entity, ListFilter, Page, Record};
 pub use error::{FieldError, StoreError};
+pub use scores::{MotionFilter, ScoreStamp};
 pub use tokens::{NewToken, Scope, Token, TokenSecret};
 pub use uploads::{NewUpload, Upload};
 

@@ -53,36 +53,6 @@ impl Store {
         Ok(record)
     }
 
-    /// Records the Labanotation score of motion `id` (a blob just stored), replacing any earlier one.
-    pub async fn set_motion_score(
-        &self,
-        actor: &str,
-        id: Uuid,
-        sha256: &str,
-        size: i64,
-    ) -> Result<Record<MotionInfo>, StoreError> {
-        let mut tx = self.begin_write().await?;
-        put_blob_tx(&mut tx, sha256, size).await?;
-        let n = sqlx::query(
-            "UPDATE motions SET score_sha256 = $1, version = version + 1, updated_ms = $2 WHERE id = $3",
-        )
-        .bind(sha256)
-        .bind(crate::now_ms())
-        .bind(id.to_string())
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        if n == 0 {
-            return Err(StoreError::NotFound {
-                entity: "motion",
-                id: id.to_string(),
-            });
-        }
-        Self::audit(&mut tx, actor, "score", "motion", &id.to_string()).await?;
-        tx.commit().await?;
-        self.get(id).await
-    }
-
     /// The motion made under `source_key`, if there is one.
     pub async fn motion_by_source_key(
         &self,
