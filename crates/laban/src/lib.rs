@@ -28,12 +28,14 @@
 //! keeps the position the column was left in. Beats are on a half-beat grid from the first frame;
 //! milliseconds are exact. `frames[]` is the per-frame track before segmentation.
 
+pub mod animate;
 pub mod notate;
 pub mod query;
 mod svg;
 
 mod score;
 
+pub use animate::{AnimateError, AnimateOptions, animate};
 pub use notate::{NotateError, NotateOptions, notate};
 pub use score::{
     Direction, FrameSample, Jump, Keyframe, Level, Meter, Part, Pose, Rotation, SCORE_VERSION,
