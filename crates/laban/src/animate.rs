@@ -653,7 +653,9 @@ pub fn animate(score: &Score, options: &AnimateOptions) -> Result<Motion, Animat
             if state[k].standing {
                 let h = hip_of(side, 0.0);
                 let d = (state[k].ankle - h).xy().norm();
-                hip_z = hip_z.min(ANKLE_Z + (length * length - d * d).max(0.09).sqrt());
+                // A standing leg reaches at most its full length: the hips dip between wide feet.
+                let reach = THIGH + SHANK - 1e-4;
+                hip_z = hip_z.min(ANKLE_Z + (reach * reach - d * d).max(0.09).sqrt());
             }
         }
         // Free legs: gestures and releases follow the hips.

@@ -247,6 +247,13 @@ struct Cross3 {
 }
 
 impl Cross3 {
+    /// `v` in this frame's coordinates, normalised; `None` for a zero-length or non-finite vector.
+    fn local(&self, v: Vector3<f64>) -> Option<Vector3<f64>> {
+        Vector3::new(v.dot(&self.x), v.dot(&self.y), v.dot(&self.z))
+            .try_normalize(1e-9)
+            .filter(finite)
+    }
+
     /// θ (from up) and φ (from forward, +90° left) of `v` in this frame, degrees; `None` for a
     /// zero-length or non-finite vector.
     fn angles(&self, v: Vector3<f64>) -> Option<(f64, f64)> {
@@ -400,6 +407,8 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
     let mut marks: Vec<Vec<Option<Mark>>> = vec![Vec::with_capacity(n); parts.len()];
     let mut yaw_deg: Vec<f64> = Vec::with_capacity(n);
     let mut prev_cells: Vec<Option<Cell>> = vec![None; parts.len()];
+    // Each segment's direction in its cross, for the stops of single columns.
+    let mut local: Vec<Vec<Option<Vector3<f64>>>> = vec![Vec::with_capacity(n); parts.len()];
     for f in 0..n {
         let p = &samples.p[f];
         let spine = match spine_slot {
@@ -432,6 +441,7 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
                 Cross::Standard => standard.map(|(c, _)| c),
             };
             let v = p[b] - p[a];
+            local[k].push(frame.and_then(|c| c.local(v)));
             let mark = frame.and_then(|c| c.angles(v)).map(|(theta, phi)| {
                 let (cell, margin_deg) =
                     quantise(theta, phi, prev_cells[k], options.hysteresis_deg);
@@ -474,7 +484,38 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
         })
         .collect();
 
-    let keyframes = keyframes(&samples, options.keyframe_window, options.keyframe_sigma);
+    // Where each column's signs are cut. The arms: at LabanotationSuite's keyframes (where the hands
+    // stop) and where the segment itself stops; legs, torso and head: where they stop and where the
+    // lower body stops; supports: where the lower body stops. A column is not cut where only another
+    // one stops, so a sign runs from where its own movement sets off to where it arrives.
+    let ls_keyframes = keyframes(&samples, options.keyframe_window, options.keyframe_sigma);
+    let (lower_keyframes, pelvis_stops) = lower_body_stops(&samples, &layout, has_hips, motion.fps);
+    let own: Vec<Vec<usize>> = (0..parts.len())
+        .map(|k| segment_stops(&local[k], motion.fps))
+        .collect();
+    let cuts: Vec<Vec<usize>> = (0..parts.len())
+        .map(|k| {
+            let mut c = match parts[k].3 {
+                Cross::Body => ls_keyframes.clone(),
+                Cross::Standard => lower_keyframes.clone(),
+            };
+            c.extend(own[k].iter().copied());
+            if n > 0 {
+                c.extend([0, n - 1]);
+            }
+            c.sort_unstable();
+            c.dedup();
+            c
+        })
+        .collect();
+    let mut keyframes: Vec<usize> = notated
+        .iter()
+        .flat_map(|&k| cuts[k].iter().copied())
+        .chain(ls_keyframes.iter().copied())
+        .chain(lower_keyframes.iter().copied())
+        .collect();
+    keyframes.sort_unstable();
+    keyframes.dedup();
     let tempo = match options.tempo_bpm {
         Some(bpm) => Tempo {
             bpm,
@@ -497,14 +538,14 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
     for &k in &notated {
         let part = parts[k].0;
         let track = &marks[k];
-        let Some(&first) = keyframes.first() else {
+        let Some(&first) = cuts[k].first() else {
             continue;
         };
         let Some(m0) = track[first] else { continue };
         start_position.insert(part, m0.cell.pose());
         let mut prev = m0.cell.pose();
         let mut out: Vec<Symbol> = Vec::new();
-        for w in keyframes.windows(2) {
+        for w in cuts[k].windows(2) {
             let (a, b) = (w[0], w[1]);
             let Some(mb) = track[b] else { continue };
             // A leg carrying weight at the keyframe is written in the support column, not here.
@@ -548,6 +589,19 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
                     last.t_end_ms = t_ms(b);
                     grid.place(last);
                 }
+                // The column reached its cell before a cut that is not its own stop (the hands
+                // stopped while it was still moving): the sign runs on to where it arrives.
+                Some(last)
+                    if kind == SymbolKind::Hold
+                        && last.kind == SymbolKind::Direction
+                        && last.dir == pose.dir
+                        && last.level == pose.level
+                        && last.t_end_ms == t_ms(a)
+                        && own[k].binary_search(&a).is_err() =>
+                {
+                    last.t_end_ms = t_ms(b);
+                    grid.place(last);
+                }
                 _ => {
                     let mut s = Symbol {
                         part,
@@ -570,7 +624,13 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
     }
     if let Some(contact) = &contact {
         symbols.extend(support_symbols(
-            &samples, contact, &keyframes, &yaw_deg, &grid, &t_ms,
+            &samples,
+            contact,
+            &lower_keyframes,
+            &pelvis_stops,
+            &yaw_deg,
+            &grid,
+            &t_ms,
         ));
     }
     symbols.sort_by(|a, b| {
@@ -889,11 +949,179 @@ fn contacts(samples: &Samples, has_ankles: bool) -> Option<Vec<(bool, bool)>> {
     )
 }
 
+/// Frames where a movement stops (or starts) in a speed series: the series rises above `hi` and falls
+/// back under `lo` (hysteresis, so tracker noise does not count), the keyframes being the speed minima
+/// at both ends of each run; inside a run, a dip under a third of the smaller of the peaks on either
+/// side is a stop too (one movement joining the next without a rest).
+fn stops(speed: &[f64], hi: f64, lo: f64) -> Vec<usize> {
+    let n = speed.len();
+    let mut out = Vec::new();
+    let mut f = 0;
+    while f < n {
+        if speed[f] <= hi {
+            f += 1;
+            continue;
+        }
+        // Start: walk back down to the minimum before the rise.
+        // The smoothing spreads a stop over a few frames of near-zero speed; the movement counts as
+        // still once under a quarter of `lo`.
+        let still = lo / 4.0;
+        let mut start = f;
+        while start > 0 && speed[start - 1] < speed[start] && speed[start - 1] > still {
+            start -= 1;
+        }
+        while f < n && speed[f] >= lo {
+            f += 1;
+        }
+        // Stop: walk on down to the minimum after the fall.
+        let mut end = f.min(n - 1);
+        while end + 1 < n && speed[end + 1] < speed[end] && speed[end] > still {
+            end += 1;
+        }
+        out.push(start);
+        // Dips inside the run.
+        let mut cut = start;
+        for m in start + 1..end {
+            if !(speed[m] < speed[m - 1] && speed[m] <= speed[m + 1]) {
+                continue;
+            }
+            let before = speed[cut..m].iter().copied().fold(0.0, f64::max);
+            let after = speed[m..=end].iter().copied().fold(0.0, f64::max);
+            if speed[m] < before.min(after) / 3.0 {
+                out.push(m);
+                cut = m;
+            }
+        }
+        out.push(end);
+        f = end + 1;
+    }
+    out
+}
+
+/// Gaussian smoothing of 60 ms (σ), whatever the frame rate, for the stop detectors.
+fn stop_kernel(fps: f64) -> Vec<f64> {
+    let sigma = (0.06 * fps).max(0.5);
+    gaussian(2 * (3.0 * sigma).ceil() as usize + 1, sigma)
+}
+
+/// Stops of one segment: its direction (in its cross) comes to rest after turning faster than 25°/s.
+fn segment_stops(dirs: &[Option<Vector3<f64>>], fps: f64) -> Vec<usize> {
+    let Some(first) = dirs.iter().flatten().next().copied() else {
+        return Vec::new();
+    };
+    let mut last = first;
+    let filled: Vec<Vector3<f64>> = dirs
+        .iter()
+        .map(|d| {
+            if let Some(v) = d {
+                last = *v;
+            }
+            last
+        })
+        .collect();
+    let s = smooth(&filled, &stop_kernel(fps));
+    let mut speed: Vec<f64> = (0..s.len())
+        .map(|i| {
+            if i == 0 {
+                0.0
+            } else {
+                s[i].angle(&s[i - 1]).to_degrees() * fps
+            }
+        })
+        .collect();
+    if speed.len() > 1 {
+        speed[0] = speed[1];
+    }
+    stops(&speed, 25.0, 10.0)
+}
+
+/// Stops of the lower body: the hip centre or either ankle comes to rest after moving faster than
+/// 0.15 m/s, or a knee stops bending or stretching; plus the first and last frame. Also returns the
+/// stops of the hip centre alone (where the weight is at rest). Supports are cut here only, so that a step is measured
+/// from where the weight set off to where it arrived, whatever the arms do meanwhile.
+fn lower_body_stops(
+    samples: &Samples,
+    layout: &Layout,
+    has_hips: bool,
+    fps: f64,
+) -> (Vec<usize>, Vec<usize>) {
+    let n = samples.p.len();
+    if n == 0 {
+        return (Vec::new(), Vec::new());
+    }
+    let mut pelvis = vec![0, n - 1];
+    let mut out = vec![0, n - 1];
+    let kernel = stop_kernel(fps);
+    let mut tracks = vec![filled(samples, RA), filled(samples, LA)];
+    if has_hips {
+        let (r, l) = (filled(samples, RH), filled(samples, LH));
+        tracks.push(r.iter().zip(&l).map(|(a, b)| (a + b) / 2.0).collect());
+    }
+    for (i, t) in tracks.into_iter().enumerate() {
+        if !t.iter().all(finite) {
+            continue;
+        }
+        let s = smooth(&t, &kernel);
+        let mut speed: Vec<f64> = (0..n)
+            .map(|i| {
+                if i == 0 {
+                    0.0
+                } else {
+                    (s[i] - s[i - 1]).norm() * fps
+                }
+            })
+            .collect();
+        if n > 1 {
+            speed[0] = speed[1];
+        }
+        let st = stops(&speed, 0.15, 0.05);
+        if i == 2 {
+            pelvis.extend(st.iter().copied());
+        }
+        out.extend(st);
+    }
+    // Knee bend: sinking and rising move the hips too slowly for the thresholds above when slow.
+    for (hip, knee, ankle) in [(RH, RK, RA), (LH, LK, LA)] {
+        if [hip, knee, ankle]
+            .iter()
+            .any(|&j| layout.index[j].is_none())
+        {
+            continue;
+        }
+        let (h, k, a) = (
+            filled(samples, hip),
+            filled(samples, knee),
+            filled(samples, ankle),
+        );
+        let thigh: Vec<Option<Vector3<f64>>> =
+            (0..n).map(|i| (k[i] - h[i]).try_normalize(1e-9)).collect();
+        let shank: Vec<Option<Vector3<f64>>> =
+            (0..n).map(|i| (a[i] - k[i]).try_normalize(1e-9)).collect();
+        // The bend as a direction in a plane: (cos, sin) of the angle between thigh and shank.
+        let bend: Vec<Option<Vector3<f64>>> = thigh
+            .iter()
+            .zip(&shank)
+            .map(|(t, s)| {
+                let (t, s) = ((*t)?, (*s)?);
+                let ang = t.angle(&s);
+                Some(Vector3::new(ang.cos(), ang.sin(), 0.0))
+            })
+            .collect();
+        out.extend(segment_stops(&bend, fps));
+    }
+    out.sort_unstable();
+    out.dedup();
+    pelvis.sort_unstable();
+    pelvis.dedup();
+    (out, pelvis)
+}
+
 /// Support symbols at each keyframe for the feet that carry weight.
 fn support_symbols(
     samples: &Samples,
     contact: &[(bool, bool)],
     keyframes: &[usize],
+    pelvis_stops: &[usize],
     yaw_deg: &[f64],
     grid: &Grid,
     t_ms: &dyn Fn(usize) -> f64,
@@ -909,9 +1137,17 @@ fn support_symbols(
     let mut out: Vec<Symbol> = Vec::new();
     for w in keyframes.windows(2) {
         let (a, b) = (w[0], w[1]);
-        // Travel of the weight over the interval, in the facing at its start.
-        let travel = hips(b) - hips(a);
-        let yaw = yaw_deg[a].to_radians();
+        // Travel of the weight since it was last at rest (a step is measured whole even where a
+        // foot's landing cuts it), in the facing at that moment.
+        let rest = pelvis_stops
+            .iter()
+            .rev()
+            .find(|&&f| f <= a)
+            .copied()
+            .unwrap_or(a);
+        let travel = hips(b) - hips(rest);
+        let here = hips(b) - hips(a);
+        let yaw = yaw_deg[rest].to_radians();
         let fwd = travel.x * yaw.cos() + travel.y * yaw.sin();
         let left = -travel.x * yaw.sin() + travel.y * yaw.cos();
         const STEP_M: f64 = 0.15;
@@ -946,10 +1182,37 @@ fn support_symbols(
             } else {
                 Level::Middle
             };
-            let kind = match out.last() {
-                Some(s) if s.part == part && s.dir == dir && s.level == level => SymbolKind::Hold,
-                _ => SymbolKind::Direction,
+            // Nothing happened to this support when the weight stayed on the same feet throughout,
+            // did not travel and kept its level: a hold, which repeats the previous sign's position.
+            let same_feet = (a..=b).all(|f| contact[f] == contact[a]);
+            let still = here.x.hypot(here.y) < STEP_M / 3.0;
+            // The same step going on across a cut where the weight did not rest: one sign.
+            if !still
+                && let Some(last) = out.iter_mut().rev().find(|s| s.part == part)
+                && last.kind == SymbolKind::Direction
+                && last.dir == dir
+                && last.level == level
+                && last.t_end_ms == t_ms(a)
+                && pelvis_stops.binary_search(&a).is_err()
+            {
+                last.t_end_ms = t_ms(b);
+                grid.place(last);
+                continue;
+            }
+            let prev = out.iter().rev().find(|s| s.part == part);
+            let (kind, dir) = match prev {
+                Some(p) if same_feet && still && p.level == level => (SymbolKind::Hold, p.dir),
+                _ => (SymbolKind::Direction, dir),
             };
+            if kind == SymbolKind::Hold
+                && let Some(last) = out.iter_mut().rev().find(|s| s.part == part)
+                && last.kind == SymbolKind::Hold
+                && last.t_end_ms == t_ms(a)
+            {
+                last.t_end_ms = t_ms(b);
+                grid.place(last);
+                continue;
+            }
             let mut s = Symbol {
                 part,
                 kind,
