@@ -29,6 +29,7 @@
 //! milliseconds are exact. `frames[]` is the per-frame track before segmentation.
 
 pub mod animate;
+pub mod lsjson;
 pub mod notate;
 pub mod query;
 mod svg;
@@ -36,6 +37,7 @@ mod svg;
 mod score;
 
 pub use animate::{AnimateError, AnimateOptions, animate};
+pub use lsjson::{LsFlavour, LsJsonError, read_ls, write_ls};
 pub use notate::{NotateError, NotateOptions, notate};
 pub use score::{
     Direction, FrameSample, Jump, Keyframe, Level, Meter, Part, Pose, Rotation, SCORE_VERSION,

@@ -5,7 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use laban::{Direction, Level, NotateOptions, Part, Pose, Score, notate};
+use laban::{
+    Direction, Level, LsFlavour, NotateOptions, Part, Pose, Score, notate, read_ls, write_ls,
+};
 use motion::{Motion, MotionData};
 use nalgebra::Vector3;
 
@@ -274,4 +276,72 @@ fn agrees_with_labanotationsuite() {
     assert!(mean >= 0.999, "agreement {:.2} %", 100.0 * mean);
     assert!(kf >= 0.95, "keyframes {:.1} %", 100.0 * kf);
     assert!(labels >= 0.9, "keyframe symbols {:.1} %", 100.0 * labels);
+}
+
+/// LabanotationSuite JSON both ways: every shared file read, written back and read again gives the
+/// same score, and the written file equals the original in every field but `duration` (LabanEditor
+/// writes −1 on the last entry and, in one file, on the first; the reader ignores it). Our notation of
+/// each recording written as a naive file agrees with LabanEditor's exactly as the track itself does.
+#[test]
+fn labanotationsuite_json_both_ways() {
+    let dir = data_dir();
+    if !dir.is_dir() {
+        println!("skipped: {} is missing", dir.display());
+        return;
+    }
+    let strip = |mut v: serde_json::Value| {
+        for rec in v.as_object_mut().unwrap().values_mut() {
+            for e in rec.as_object_mut().unwrap().values_mut() {
+                e.as_object_mut().unwrap().remove("duration");
+            }
+        }
+        v
+    };
+    for name in RECORDINGS {
+        for kind in ["naive", "total", "parallel"] {
+            let path = dir.join(format!("{name}.{kind}.json"));
+            let text = std::fs::read_to_string(&path).unwrap();
+            let (read_name, score) = read_ls(&text).unwrap();
+            assert_eq!(read_name, name);
+            let flavour = if kind == "naive" {
+                LsFlavour::Frames
+            } else {
+                LsFlavour::Keyframes
+            };
+            let written = write_ls(&score, name, flavour).unwrap();
+            let (_, again) = read_ls(&written).unwrap();
+            assert_eq!(again, score, "{name}.{kind}: read, write, read");
+            let original: serde_json::Value = serde_json::from_str(&text).unwrap();
+            let ours: serde_json::Value = serde_json::from_str(&written).unwrap();
+            assert_eq!(strip(ours), strip(original), "{name}.{kind}: written file");
+            // Our score JSON carries it too.
+            assert_eq!(Score::from_json(&score.to_json()).unwrap(), score);
+        }
+
+        // Our notation, written as a naive file and compared entry by entry with LabanEditor's.
+        let csv = std::fs::read(dir.join(format!("{name}.csv"))).unwrap();
+        let score = notate(&load_gap_filled(&csv), &NotateOptions::default()).unwrap();
+        let naive = entries(&dir.join(format!("{name}.naive.json")), name);
+        let (_, ours) = read_ls(&write_ls(&score, name, LsFlavour::Frames).unwrap()).unwrap();
+        let mut hits = [0usize; 4];
+        for (k, (_, poses)) in naive.iter().enumerate() {
+            for (s, (_, part)) in SEGMENTS.iter().enumerate() {
+                if ours.frames[k].parts.get(part) == Some(&poses[s]) {
+                    hits[s] += 1;
+                }
+            }
+        }
+        let via_file = hits.iter().sum::<usize>() as f64 / (4 * naive.len()) as f64;
+        let direct = agreement(&score, &naive).iter().sum::<f64>() / 4.0;
+        println!(
+            "{name}: our notation written as LabanotationSuite JSON agrees with naive.json on {:.1} % (the track itself: {:.1} %)",
+            100.0 * via_file,
+            100.0 * direct
+        );
+        assert_eq!(
+            via_file, direct,
+            "{name}: the file must carry the track as it is"
+        );
+        assert!(via_file >= 0.999, "{name}: {via_file}");
+    }
 }
