@@ -64,8 +64,13 @@ pub enum LabanCommand {
         /// Tempo in beats per minute; estimated from the movement by default.
         #[arg(long)]
         tempo: Option<f64>,
+        /// Output format: Orchesis score JSON, or LabanotationSuite JSON (its per-frame "naive"
+        /// layout; the four arm columns only).
+        #[arg(long, value_enum, default_value_t = ScoreFormat::Orchesis)]
+        format: ScoreFormat,
     },
-    /// Draw a score JSON as an SVG staff (read bottom to top).
+    /// Draw a score (Orchesis or LabanotationSuite JSON, told apart by content) as an SVG staff
+    /// (read bottom to top).
     Render {
         /// The score JSON.
         file: PathBuf,
@@ -73,6 +78,15 @@ pub enum LabanCommand {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// The score formats `laban notate` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScoreFormat {
+    /// Orchesis score JSON (every column, the per-frame track).
+    Orchesis,
+    /// LabanotationSuite JSON (arm columns only).
+    Labanotationsuite,
 }
 
 #[derive(Debug, Subcommand)]

@@ -9,7 +9,7 @@ use anyhow::Context;
 use formats::{Imported, MocapFormat};
 use motion::{Motion, MotionData};
 
-use crate::config::{LabanCommand, MotionCommand};
+use crate::config::{LabanCommand, MotionCommand, ScoreFormat};
 use crate::export::ExportFormat;
 
 /// Reads a mocap file, choosing the reader from `format`, the file name or the first bytes.
@@ -152,9 +152,25 @@ fn write_bytes(out: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     })
 }
 
+/// A score in either format: Orchesis score JSON carries a top-level `version`, LabanotationSuite
+/// JSON one object named after its recording.
+fn read_score(text: &str) -> anyhow::Result<laban::Score> {
+    let v: serde_json::Value = serde_json::from_str(text)?;
+    if v.get("version").is_some() {
+        Ok(laban::Score::from_json(text)?)
+    } else {
+        Ok(laban::read_ls(text)?.1)
+    }
+}
+
 pub fn laban(command: LabanCommand) -> anyhow::Result<()> {
     match command {
-        LabanCommand::Notate { file, out, tempo } => {
+        LabanCommand::Notate {
+            file,
+            out,
+            tempo,
+            format,
+        } => {
             if let Some(t) = tempo
                 && !(t.is_finite() && (20.0..=400.0).contains(&t))
             {
@@ -167,7 +183,19 @@ pub fn laban(command: LabanCommand) -> anyhow::Result<()> {
             };
             let score = laban::notate(&imported.motion, &options)
                 .with_context(|| format!("notating {}", file.display()))?;
-            write_bytes(&out, score.to_json().as_bytes())?;
+            let text = match format {
+                ScoreFormat::Orchesis => score.to_json(),
+                ScoreFormat::Labanotationsuite => {
+                    let name = file
+                        .file_stem()
+                        .and_then(|s| s.to_str())
+                        .unwrap_or("motion");
+                    laban::write_ls(&score, name, laban::LsFlavour::Frames).with_context(|| {
+                        format!("writing {} as LabanotationSuite JSON", file.display())
+                    })?
+                }
+            };
+            write_bytes(&out, text.as_bytes())?;
             println!(
                 "notated {}: {} symbols, {} frames -> {}",
                 file.display(),
@@ -179,7 +207,7 @@ pub fn laban(command: LabanCommand) -> anyhow::Result<()> {
         LabanCommand::Render { file, out } => {
             let text = std::fs::read_to_string(&file)
                 .with_context(|| format!("reading {}", file.display()))?;
-            let score = laban::Score::from_json(&text)
+            let score = read_score(&text)
                 .with_context(|| format!("reading {} as a score", file.display()))?;
             write_bytes(&out, laban::render_svg(&score).as_bytes())?;
             println!("rendered {} -> {}", file.display(), out.display());

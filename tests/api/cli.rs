@@ -324,3 +324,49 @@ fn laban_notate_and_render() {
     ]);
     assert!(!ok && err.contains("as a score"), "{err}");
 }
+
+#[test]
+fn laban_notate_writes_labanotationsuite_json_and_render_reads_it() {
+    let csv = std::path::Path::new("../shared/data/labanotationsuite/Ges01_wavehand.csv");
+    if !csv.exists() {
+        eprintln!("skipped: {} is missing", csv.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let (ok, _, err) = run(&[
+        "laban",
+        "notate",
+        csv.to_str().unwrap(),
+        "--out",
+        &p("ls.json"),
+        "--format",
+        "labanotationsuite",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("ls.json")).unwrap()).unwrap();
+    let rec = v["Ges01_wavehand"]
+        .as_object()
+        .expect("one recording, named after the file");
+    assert!(rec.len() > 100, "one entry per frame: {}", rec.len());
+    assert!(rec["Position0"]["right elbow"].is_array());
+    // Render reads either format, told apart by content.
+    let (ok, _, err) = run(&["laban", "render", &p("ls.json"), "--out", &p("ls.svg")]);
+    assert!(ok, "{err}");
+    assert!(
+        std::fs::read_to_string(p("ls.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
+    let (ok, _, err) = run(&[
+        "laban",
+        "notate",
+        csv.to_str().unwrap(),
+        "--out",
+        &p("x.json"),
+        "--format",
+        "xml",
+    ]);
+    assert!(!ok && err.contains("--format"), "{err}");
+}
