@@ -1,5 +1,6 @@
 //! Labanotation for Orchesis: the score model ([`Score`], versioned JSON), generation of a score
-//! from a motion ([`notate`]), the Laban query language ([`query`]) and SVG staves ([`render_svg`]).
+//! from a motion ([`notate`]), a score played back as a motion ([`animate`]), LabanotationSuite JSON both
+//! ways ([`read_ls`], [`write_ls`]; arm columns only), the Laban query language ([`query`]) and SVG staves ([`render_svg`]).
 //! Pure compute: no I/O, no clock, no threads, nothing of sqlx or axum.
 //!
 //! # The score JSON (version 1)

@@ -378,11 +378,13 @@ struct Mark {
 /// missing repeats the previous frame's cell.
 /// Keyframes are the maxima of LabanotationSuite's "total" energy of both wrists (Gaussian-smoothed
 /// trajectories; normalised acceleration minus normalised speed, so: where the hands stop), plus the
-/// first and last frame. Between consecutive keyframes each part gets a direction sign for the cell it
-/// reaches, or a hold when it stays. A foot carries weight when its ankle is within 6 cm of the lowest
-/// ankle height of the take; at a keyframe the legs with weight go in the support columns (direction
-/// from the travel of the hips since the previous keyframe, level from knee bend and ankle lift), the
-/// others in the leg gesture columns. A run of at least 3 frames where neither foot carries weight is a
+/// first and last frame, plus where each column and the lower body stop. The arm columns are cut at
+/// the first kind and their own stops, legs, torso and head at their own and the lower body's stops,
+/// supports at the lower body's only. Between consecutive cuts each part gets a direction sign for the
+/// cell it reaches, or a hold when it stays. A foot carries weight when its ankle is within 6 cm of the
+/// lowest ankle height of the take; at a cut the legs with weight go in the support columns (direction
+/// from the travel of the hips since they last rested, level from knee bend; a hold when the same feet
+/// kept the weight without travel or change of level), the others in the leg gesture columns. A run of at least 3 frames where neither foot carries weight is a
 /// jump; a run of frames in which the hips' facing turns by 22.5° or more is a turn.
 pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateError> {
     check_options(options)?;
