@@ -1,5 +1,7 @@
 //! Labanotation for Orchesis: the score model ([`Score`], versioned JSON), generation of a score
-//! from a motion ([`notate`]), the Laban query language ([`query`]), retrieval by symbols ([`index`]) and SVG staves
+//! from a motion ([`notate`]), a score played back as a motion ([`animate`]), LabanotationSuite JSON both
+//! ways ([`read_ls`], [`write_ls`]; arm columns only), the Laban query language ([`query`]), retrieval
+//! by symbols ([`index`]), random scores for tests and benchmarks ([`random`]) and SVG staves
 //! ([`render_svg`]).
 //! Pure compute: no I/O, no clock, no threads, nothing of sqlx or axum.
 //!
@@ -29,7 +31,9 @@
 //! keeps the position the column was left in. Beats are on a half-beat grid from the first frame;
 //! milliseconds are exact. `frames[]` is the per-frame track before segmentation.
 
+pub mod animate;
 pub mod index;
+pub mod lsjson;
 pub mod notate;
 pub mod query;
 pub mod random;
@@ -37,7 +41,9 @@ mod svg;
 
 mod score;
 
+pub use animate::{AnimateError, AnimateOptions, animate};
 pub use index::{Hit, Index, IndexStats, MatchedSymbol, Tokens, TokensError};
+pub use lsjson::{LsFlavour, LsJsonError, read_ls, write_ls};
 pub use notate::{NotateError, NotateOptions, notate};
 pub use score::{
     Direction, FrameSample, Jump, Keyframe, Level, Meter, Part, Pose, Rotation, SCORE_VERSION,
