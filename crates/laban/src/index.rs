@@ -59,8 +59,9 @@ const TURN_CH: usize = CHANNELS - 1;
 pub const DEFAULT_TOL: f64 = 0.25;
 /// Default number of hits.
 pub const DEFAULT_TOP: usize = 20;
-/// Penalty of a non-diagonal DTW step, per query slot.
-const KAPPA: f32 = 0.05;
+/// Penalty of a non-diagonal DTW step. Uniform tempo changes are tried as speeds (see `verify`), so
+/// these steps only absorb uneven timing and cost like a neighbouring sign.
+const KAPPA: f32 = 0.2;
 /// Width of a vote bucket in slots (half beats); buckets overlap by half.
 const BUCKET: i64 = 32;
 /// Beat length used to place millisecond durations before a document is known.
@@ -157,6 +158,12 @@ fn pose_vector(p: Pose) -> Option<[f64; 3]> {
     let phi = p.dir.phi_deg().unwrap_or(0.0).to_radians();
     let t = theta.to_radians();
     Some([t.sin() * phi.cos(), t.sin() * phi.sin(), t.cos()])
+}
+
+/// The angular cost between two direction signs of a gesture column, in [0, 1] (see the module
+/// docs): 0.25 for a 45° neighbour or one level, 1 for the opposite sign.
+pub fn sign_cost(a: Pose, b: Pose) -> f64 {
+    f64::from(gesture_cost(a, b))
 }
 
 fn gesture_cost(a: Pose, b: Pose) -> f32 {
@@ -536,8 +543,9 @@ impl Compiled {
         Compiled { tracks, mirrored }
     }
 
-    /// Slots per track for a document of the given beat length: (channel, token) or `None`.
-    fn slots(&self, beat_ms: f64) -> Vec<Vec<Option<(usize, Tok)>>> {
+    /// Slots per track for a document of the given beat length, played `speed` times faster than
+    /// written: (channel, token) or `None`.
+    fn slots(&self, beat_ms: f64, speed: f64) -> Vec<Vec<Option<(usize, Tok)>>> {
         self.tracks
             .iter()
             .map(|t| {
@@ -547,7 +555,7 @@ impl Compiled {
                         Duration::Beats(b) => b * 2.0,
                         Duration::Ms(ms) => ms / beat_ms * 2.0,
                     };
-                    let n = half_beats.round().max(1.0) as usize;
+                    let n = (half_beats / speed).round().max(1.0) as usize;
                     out.extend(std::iter::repeat_n(it.sign, n));
                 }
                 out
@@ -559,11 +567,12 @@ impl Compiled {
     /// tempo. Only runs of signs in one channel make n-grams; `_` and a change of channel break them.
     fn grams(&self) -> Vec<(usize, Vec<Tok>, i64)> {
         let mut out = Vec::new();
-        for t in self.slots(NOMINAL_BEAT_MS) {
+        for t in self.slots(NOMINAL_BEAT_MS, 1.0) {
             let mut chain: Vec<(usize, Tok, usize)> = Vec::new();
+            // Every 2-gram and 3-gram: a sign the notation missed or added breaks the 3-grams
+            // across it, but leaves 2-grams on either side.
             let mut flush = |chain: &mut Vec<(usize, Tok, usize)>| {
-                let n = if chain.len() >= 3 { 3 } else { 2 };
-                if chain.len() >= n {
+                for n in [2, 3] {
                     for w in chain.windows(n) {
                         out.push((w[0].0, w.iter().map(|x| x.1).collect(), w[0].2 as i64));
                     }
@@ -780,7 +789,7 @@ impl Index {
             }
             let candidates = self.candidates(&grams, tol, (16 * top).max(256), allow);
             let qlen = c
-                .slots(NOMINAL_BEAT_MS)
+                .slots(NOMINAL_BEAT_MS, 1.0)
                 .iter()
                 .map(Vec::len)
                 .max()
@@ -857,7 +866,11 @@ impl Index {
                 if combo.windows(2).all(|w| w[0] != w[1])
                     && let Some(list) = self.postings.get(&gram_key(*ch, &combo))
                 {
-                    let weight = 1.0 - cost / toks.len() as f32;
+                    // An exact n-gram counts most, a 3-gram twice a 2-gram; a neighbour match
+                    // counts less the further it is (a 2-gram within the tolerance matches
+                    // almost anywhere, so it must not outvote an exact one).
+                    let n = toks.len() as f32;
+                    let weight = (n - 1.0) * (1.0 - 2.0 * cost / n).max(0.1);
                     for p in list {
                         let offset = i64::from(p.slot) - qslot;
                         let b = offset.div_euclid(BUCKET / 2);
@@ -939,10 +952,55 @@ fn finish(mut hits: Vec<Hit>, top: usize) -> Vec<Hit> {
     out
 }
 
-/// Subsequence DTW of the compiled query against slots `lo..hi` of a document: the best window, if
-/// it respects `@tempo`.
+/// The speeds to try for a query: the grid within its `@tempo` range (or ×0.5…×2) and the range's
+/// ends, nearest to 1 first.
+fn speeds(q: &Query) -> Vec<f64> {
+    let (lo, hi) = q.tempo.map_or((0.5, 2.0), |t| (t.min, t.max));
+    // A quarter octave apart, ×0.25…×4 (the query language's limits).
+    let mut v: Vec<f64> = (-8..=8)
+        .map(|k| 2f64.powf(f64::from(k) / 4.0))
+        .filter(|&x| x >= lo - 1e-9 && x <= hi + 1e-9)
+        .chain([lo, hi])
+        .collect();
+    v.sort_by(|a, b| a.ln().abs().total_cmp(&b.ln().abs()).then(a.total_cmp(b)));
+    v.dedup_by(|a, b| (*a - *b).abs() < 1e-3);
+    v
+}
+
+/// Subsequence DTW of the compiled query against slots `lo..hi` of a document, at every playback
+/// speed the query allows (so a phrase played uniformly faster or slower costs nothing, and only
+/// uneven timing pays the non-diagonal steps): the best window.
 fn verify(d: &Doc, c: &Compiled, q: &Query, lo: usize, hi: usize) -> Option<Hit> {
-    let tracks = c.slots(d.tokens.beat_ms);
+    let mut best: Option<(f64, usize, usize, f64)> = None;
+    for speed in speeds(q) {
+        if let Some((sim, a, b)) = dtw(d, c, speed, lo, hi)
+            && best.is_none_or(|x| sim > x.0 + 1e-9)
+        {
+            best = Some((sim, a, b, speed));
+        }
+    }
+    let (similarity, a, b, speed) = best?;
+    // With `@tempo`, the window itself must be played within the range (a quarter octave of slack,
+    // the grid's spacing): the non-diagonal steps must not stretch a slower rendition into it.
+    if let Some(r) = q.tempo {
+        let written = c
+            .slots(d.tokens.beat_ms, 1.0)
+            .iter()
+            .map(Vec::len)
+            .max()
+            .unwrap_or(0);
+        let played = written as f64 / (b - a).max(1) as f64;
+        let slack = 2f64.powf(0.25);
+        if played < r.min / slack || played > r.max * slack {
+            return None;
+        }
+    }
+    Some(hit(d, c, similarity, lo + a, lo + b, speed))
+}
+
+/// One DTW pass at one speed: (similarity, window start, window end) relative to `lo`.
+fn dtw(d: &Doc, c: &Compiled, speed: f64, lo: usize, hi: usize) -> Option<(f64, usize, usize)> {
+    let tracks = c.slots(d.tokens.beat_ms, speed);
     let len = tracks.iter().map(Vec::len).max().unwrap_or(0);
     let w = hi.saturating_sub(lo);
     if len == 0 || w == 0 {
@@ -1010,24 +1068,19 @@ fn verify(d: &Doc, c: &Compiled, q: &Query, lo: usize, hi: usize) -> Option<Hit>
             start[i] = from;
         }
     }
-    let tempo_ok = |a: usize, b: usize| match q.tempo {
-        Some(r) => {
-            let tempo = len as f64 / (b - a).max(1) as f64;
-            tempo >= r.min - 1e-9 && tempo <= r.max + 1e-9
-        }
-        None => true,
-    };
     let mut best: Option<(f32, usize, usize)> = None;
     for t in 1..=w {
         let v = dist[len * stride + t];
-        let a = start[len * stride + t] as usize;
-        if v.is_finite() && tempo_ok(a, t) && best.is_none_or(|b| v < b.0) {
-            best = Some((v, a, t));
+        if v.is_finite() && best.is_none_or(|b| v < b.0) {
+            best = Some((v, start[len * stride + t] as usize, t));
         }
     }
     let (v, a, b) = best?;
-    let similarity = (1.0 - f64::from(v) / active as f64).clamp(0.0, 1.0);
-    let (a, b) = (lo + a, lo + b);
+    Some(((1.0 - f64::from(v) / active as f64).clamp(0.0, 1.0), a, b))
+}
+
+/// The hit for window `a..b` (document slots) found at `speed`.
+fn hit(d: &Doc, c: &Compiled, similarity: f64, a: usize, b: usize, speed: f64) -> Hit {
     let half = d.tokens.beat_ms / 2.0;
     let mut symbols = Vec::new();
     for t in &c.tracks {
@@ -1056,7 +1109,7 @@ fn verify(d: &Doc, c: &Compiled, q: &Query, lo: usize, hi: usize) -> Option<Hit>
             }
         }
     }
-    Some(Hit {
+    Hit {
         key: d.key,
         t_start_ms: a as f64 * half,
         t_end_ms: b as f64 * half,
@@ -1064,9 +1117,9 @@ fn verify(d: &Doc, c: &Compiled, q: &Query, lo: usize, hi: usize) -> Option<Hit>
         end_beat: b as f64 / 2.0,
         similarity,
         mirrored: c.mirrored,
-        tempo: len as f64 / (b - a).max(1) as f64,
+        tempo: speed,
         symbols,
-    })
+    }
 }
 
 #[cfg(test)]

@@ -100,7 +100,7 @@ pub fn random_score(rng: &mut Rng, seconds: f64) -> Score {
         start_position.insert(part, prev);
         let mut t = 0.0;
         while t < beats {
-            let dur = rng.pick(&[0.5f64, 1.0, 1.0, 1.5, 2.0]).min(beats - t);
+            let dur = rng.pick(&[1.0f64, 1.0, 1.5, 2.0]).min(beats - t);
             let upright = matches!(part, Part::Torso | Part::Head) && rng.unit() < 0.6;
             let (kind, pose) = if rng.unit() < 0.15 {
                 (SymbolKind::Hold, prev)
@@ -113,7 +113,12 @@ pub fn random_score(rng: &mut Rng, seconds: f64) -> Score {
                     },
                 )
             } else {
-                (SymbolKind::Direction, random_pose(rng))
+                // A dancer's next sign is seldom across the sphere: at most 90° from the last.
+                let mut pose = random_pose(rng);
+                while crate::index::sign_cost(prev, pose) > 0.5 {
+                    pose = random_pose(rng);
+                }
+                (SymbolKind::Direction, pose)
             };
             let kind = if pose == prev { SymbolKind::Hold } else { kind };
             symbols.push(symbol(part, kind, pose, t, dur, beat_ms));
