@@ -45,7 +45,7 @@ pub enum Command {
         #[command(subcommand)]
         command: MotionCommand,
     },
-    /// Labanotation without a server: notate a motion, render a score.
+    /// Labanotation: notate a motion, render a score (no server needed); search a server's archive.
     Laban {
         #[command(subcommand)]
         command: LabanCommand,
@@ -77,6 +77,21 @@ pub enum LabanCommand {
         /// Where to write the SVG.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Search a running server's archive by Laban symbols, e.g.
+    /// `"right_arm: forward high 1, right middle 1 @mirror"`.
+    Search {
+        /// The query text.
+        query: String,
+        /// The server's base URL.
+        #[arg(long, env = "ORCHESIS_SERVER", default_value = "http://127.0.0.1:8080")]
+        server: String,
+        /// An API token with scope `read` (not needed when the server allows anonymous reads).
+        #[arg(long, env = "ORCHESIS_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// Print the server's JSON answer instead of a table.
+        #[arg(long)]
+        json: bool,
     },
 }
 

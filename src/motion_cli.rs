@@ -212,6 +212,84 @@ pub fn laban(command: LabanCommand) -> anyhow::Result<()> {
             write_bytes(&out, laban::render_svg(&score).as_bytes())?;
             println!("rendered {} -> {}", file.display(), out.display());
         }
+        LabanCommand::Search {
+            query,
+            server,
+            token,
+            json,
+        } => search(&query, &server, token.as_deref(), json)?,
+    }
+    Ok(())
+}
+
+/// `orchesis laban search`: asks the server, prints the hits (or its JSON), and on a query the
+/// server refuses, the reason with a caret under the position.
+fn search(query: &str, server: &str, token: Option<&str>, json: bool) -> anyhow::Result<()> {
+    let url = format!("{}/api/v1/search", server.trim_end_matches('/'));
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let (status, body): (reqwest::StatusCode, serde_json::Value) = runtime.block_on(async {
+        let mut req = reqwest::Client::new().get(&url).query(&[("q", query)]);
+        if let Some(t) = token {
+            req = req.bearer_auth(t);
+        }
+        let r = req.send().await.with_context(|| format!("asking {url}"))?;
+        let status = r.status();
+        let body = r
+            .json()
+            .await
+            .with_context(|| format!("reading the answer of {url}"))?;
+        anyhow::Ok((status, body))
+    })?;
+    if !status.is_success() {
+        let detail = body["detail"].as_str().unwrap_or("no detail");
+        let mut msg = format!("the server refused the search ({status}): {detail}");
+        if let Some(pos) = body["position"].as_u64() {
+            // The caret goes under the character at the byte offset.
+            let col = query
+                .char_indices()
+                .take_while(|(i, _)| (*i as u64) < pos)
+                .count();
+            msg.push_str(&format!("\n  {query}\n  {}^", " ".repeat(col)));
+        }
+        anyhow::bail!(msg);
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&body)?);
+        return Ok(());
+    }
+    let hits = body["hits"].as_array().cloned().unwrap_or_default();
+    println!(
+        "{} hit{} for `{}` over {} scores ({:.1} ms)",
+        hits.len(),
+        if hits.len() == 1 { "" } else { "s" },
+        body["query"].as_str().unwrap_or(query),
+        body["scores"],
+        body["took_ms"].as_f64().unwrap_or(0.0)
+    );
+    for (i, h) in hits.iter().enumerate() {
+        let s = |k: &str| h[k].as_f64().unwrap_or(f64::NAN) / 1000.0;
+        println!(
+            "{:>3}. {:.3}  {}  {:.2}–{:.2} s  motion {} ({}) take {}{}",
+            i + 1,
+            h["similarity"].as_f64().unwrap_or(0.0),
+            if h["mirrored"] == true {
+                "mirrored"
+            } else {
+                "        "
+            },
+            s("t_start_ms"),
+            s("t_end_ms"),
+            h["motion_id"].as_str().unwrap_or("?"),
+            h["motion_name"].as_str().unwrap_or("?"),
+            h["take_id"].as_str().unwrap_or("?"),
+            match h["tempo"].as_f64() {
+                Some(t) if (t - 1.0).abs() > 0.01 => format!(", played ×{t:.2}"),
+                _ => String::new(),
+            }
+        );
     }
     Ok(())
 }

@@ -102,8 +102,9 @@ fn phrase_from(score: &Value) -> (String, f64) {
         signs.len() >= 4,
         "the test motion moves too little: {signs:?}"
     );
-    // Skip the first sign (its start is the start position's, not a movement's).
-    let phrase = &signs[1..4];
+    // From the middle of the take, away from the start position.
+    let at = signs.len() / 2 - 1;
+    let phrase = &signs[at..at + 3];
     let items: Vec<String> = phrase
         .iter()
         .map(|(d, l, _, dur)| format!("{d} {l} {dur}"))
@@ -147,13 +148,22 @@ async fn finds_what_was_notated(backend: Backend) {
     assert_eq!(top["motion_id"], motion["id"], "{q}: {found}");
     assert_eq!(top["take_id"].as_str(), Some(take.as_str()));
     assert!(top["similarity"].as_f64().unwrap() > 0.9, "{top}");
-    // The window covers the phrase's start, within a beat.
+    // The take repeats its movement, so the phrase may be found more than once: one hit's window
+    // starts where the phrase does, within a beat.
     let beat_ms = 60_000.0 / score["tempo"]["bpm"].as_f64().unwrap();
-    let t0 = top["t_start_ms"].as_f64().unwrap();
+    let starts: Vec<f64> = found["hits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| h["t_start_ms"].as_f64().unwrap())
+        .collect();
     assert!(
-        (t0 - start_beat * beat_ms).abs() <= beat_ms + 1.0,
-        "{t0} vs beat {start_beat}: {top}"
+        starts
+            .iter()
+            .any(|t0| (t0 - start_beat * beat_ms).abs() <= beat_ms + 1.0),
+        "no hit starts near beat {start_beat} ({q}): {found}"
     );
+    let t0 = top["t_start_ms"].as_f64().unwrap();
     assert!(top["t_end_ms"].as_f64().unwrap() > t0);
     assert!(!top["symbols"].as_array().unwrap().is_empty(), "{top}");
     assert_eq!(found["scores"], 1);
@@ -181,6 +191,41 @@ async fn finds_what_was_notated(backend: Backend) {
     assert_eq!(miss["hits"], json!([]), "{miss}");
     let (_, miss) = search(&server, &format!("{q} @where date_from=2026-04-01")).await;
     assert_eq!(miss["hits"], json!([]), "{miss}");
+
+    // The CLI asks the same server: a table by default, the JSON with --json, and a refused
+    // query as an error with a caret under the position.
+    // (tokio's process, so that the server on this test's runtime goes on answering meanwhile)
+    let cli = |args: Vec<String>| {
+        let mut c = tokio::process::Command::new(env!("CARGO_BIN_EXE_orchesis"));
+        c.args([
+            "laban",
+            "search",
+            "--server",
+            &server.url(""),
+            "--token",
+            &server.admin,
+        ])
+        .args(args);
+        async move { c.output().await.unwrap() }
+    };
+    let out = cli(vec![q.clone()]).await;
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains(id) && table.contains(" for `"), "{table}");
+    let out = cli(vec!["--json".into(), q.clone()]).await;
+    let answer: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(answer["hits"][0]["motion_id"], motion["id"]);
+    let out = cli(vec!["right_arm: sideways high 1".into()]).await;
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("400") && err.contains("\n             ^"),
+        "{err}"
+    );
 
     // Anonymous search is refused like any read.
     let r = server
