@@ -64,6 +64,29 @@ impl StoreError {
         }
     }
 
+    /// A condition that may pass if the same statement is tried again: a lost or refused
+    /// connection, a pool that had no connection free in time, PostgreSQL's deadlock,
+    /// serialization and admin-shutdown errors (SQLSTATE classes 08, 40, 53, 57P), and
+    /// SQLite busy past its timeout ([`StoreError::is_busy`]).
+    pub fn is_transient(&self) -> bool {
+        let Self::Database(e) = self else {
+            return false;
+        };
+        match e {
+            sqlx::Error::Io(_) | sqlx::Error::PoolTimedOut | sqlx::Error::WorkerCrashed => true,
+            sqlx::Error::Database(d) => {
+                self.is_busy()
+                    || d.code().is_some_and(|c| {
+                        c.starts_with("08")
+                            || c.starts_with("40")
+                            || c.starts_with("53")
+                            || c.starts_with("57P")
+                    })
+            }
+            _ => false,
+        }
+    }
+
     /// True for a unique-constraint violation reported by either backend.
     pub(crate) fn is_unique_violation(err: &sqlx::Error) -> bool {
         err.as_database_error()

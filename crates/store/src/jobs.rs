@@ -318,35 +318,67 @@ impl JobListener {
 }
 
 /// The claim statement, run on `executor` (the pool, or an open write transaction): marks
-/// the next runnable job `running` under `owner`'s lease and returns it.
-async fn claim_row<'e, E>(
+/// up to `n` runnable jobs `running` under `owner`'s lease and returns them, highest
+/// priority first. On PostgreSQL the ids are gathered with `= ANY(ARRAY(…))`, an init plan
+/// followed by primary-key lookups: with `IN (…)` the generic plan (which guesses hundreds
+/// of rows for `LIMIT $6`) hashes the subquery and scans the whole table.
+async fn claim_rows<'e, E>(
     backend: Backend,
     executor: E,
     owner: &str,
     lease_ms: i64,
+    n: usize,
     now: i64,
-) -> Result<Option<sqlx::any::AnyRow>, StoreError>
+) -> Result<Vec<Job>, StoreError>
 where
     E: sqlx::Executor<'e, Database = sqlx::Any>,
 {
-    let lock = match backend {
-        Backend::Postgres => "FOR UPDATE SKIP LOCKED",
-        Backend::Sqlite => "",
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let (open, lock, close) = match backend {
+        Backend::Postgres => ("= ANY(ARRAY(", "FOR UPDATE SKIP LOCKED", "))"),
+        Backend::Sqlite => ("IN (", "", ")"),
     };
     let sql = format!(
         "UPDATE jobs SET state = 'running', lease_owner = $1, lease_expires_ms = $2, heartbeat_ms = $3, \
          attempts = attempts + 1, updated_ms = $4 \
-         WHERE id = (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
-         ORDER BY priority DESC, id LIMIT 1 {lock}) RETURNING {JOB_COLUMNS}"
+         WHERE id {open}SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $5 \
+         ORDER BY priority DESC, id LIMIT $6 {lock}{close} RETURNING {JOB_COLUMNS}"
     );
-    Ok(sqlx::query(&sql)
+    let rows = sqlx::query(&sql)
         .bind(owner)
         .bind(now + lease_ms)
         .bind(now)
         .bind(now)
         .bind(now)
-        .fetch_optional(executor)
-        .await?)
+        .bind(n as i64)
+        .fetch_all(executor)
+        .await?;
+    let mut jobs = rows
+        .iter()
+        .map(job_from_row)
+        .collect::<Result<Vec<_>, _>>()?;
+    // RETURNING's row order is not promised: run them in claim order.
+    jobs.sort_by(|a, b| b.priority.cmp(&a.priority).then(a.id.cmp(&b.id)));
+    Ok(jobs)
+}
+
+/// `$first, $first+1, …` for `n` values (an `IN` list; the `Any` driver binds no arrays).
+fn placeholders(first: usize, n: usize) -> String {
+    (first..first + n)
+        .map(|i| format!("${i}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What [`Store::complete_many_then_claim`] did.
+#[derive(Debug, Default)]
+pub struct Completed {
+    /// The jobs marked succeeded (their lease was still held).
+    pub succeeded: Vec<Uuid>,
+    /// The jobs claimed in the same transaction, in claim order.
+    pub next: Vec<Job>,
 }
 
 /// Inserts `new` in one multi-row `INSERT INTO jobs … RETURNING` (and their audit lines in
@@ -596,21 +628,32 @@ impl Store {
 
     /// Claims the next runnable job for `owner` with a lease of `lease_ms`, if any.
     pub async fn claim(&self, owner: &str, lease_ms: i64) -> Result<Option<Job>, StoreError> {
+        Ok(self.claim_many(owner, lease_ms, 1).await?.pop())
+    }
+
+    /// Claims up to `n` runnable jobs for `owner`, each under its own lease of `lease_ms`,
+    /// in one statement (a worker's local batch), highest priority first. Each claimed
+    /// job's attempt is counted now, as with a single claim.
+    pub async fn claim_many(
+        &self,
+        owner: &str,
+        lease_ms: i64,
+        n: usize,
+    ) -> Result<Vec<Job>, StoreError> {
         let now = now_ms();
-        let row = match self.backend() {
+        match self.backend() {
             // One statement is its own transaction: no BEGIN/COMMIT round trips.
             Backend::Postgres => {
-                claim_row(self.backend(), self.pool(), owner, lease_ms, now).await?
+                claim_rows(self.backend(), self.pool(), owner, lease_ms, n, now).await
             }
             // SQLite needs the write lock before the statement reads (see `begin_write`).
             Backend::Sqlite => {
                 let (_turn, mut tx) = self.begin_queue_write().await?;
-                let row = claim_row(self.backend(), &mut *tx, owner, lease_ms, now).await?;
+                let jobs = claim_rows(self.backend(), &mut *tx, owner, lease_ms, n, now).await?;
                 tx.commit().await?;
-                row
+                Ok(jobs)
             }
-        };
-        row.as_ref().map(job_from_row).transpose()
+        }
     }
 
     /// Renews `owner`'s lease and records progress. `false` means the lease is gone (it
@@ -646,6 +689,40 @@ impl Store {
         Ok(n == 1)
     }
 
+    /// Renews `owner`'s leases on `ids` (jobs a worker holds but is not running: the rest of
+    /// its claimed batch, and successes not yet reported) without touching their progress.
+    /// Returns the ids whose lease `owner` still held.
+    pub async fn renew_leases(
+        &self,
+        owner: &str,
+        lease_ms: i64,
+        ids: &[Uuid],
+    ) -> Result<Vec<Uuid>, StoreError> {
+        if ids.is_empty() {
+            return Ok(Vec::new());
+        }
+        let now = now_ms();
+        let (_turn, mut tx) = self.begin_queue_write().await?;
+        let sql = format!(
+            "UPDATE jobs SET lease_expires_ms = $1, heartbeat_ms = $2, updated_ms = $3 \
+             WHERE lease_owner = $4 AND id IN ({}) RETURNING id",
+            placeholders(5, ids.len())
+        );
+        let mut query = sqlx::query_scalar::<_, String>(&sql)
+            .bind(now + lease_ms)
+            .bind(now)
+            .bind(now)
+            .bind(owner);
+        for id in ids {
+            query = query.bind(id.to_string());
+        }
+        let held = query.fetch_all(&mut *tx).await?;
+        tx.commit().await?;
+        held.iter()
+            .map(|id| Uuid::parse_str(id).map_err(corrupt))
+            .collect()
+    }
+
     /// Stores the result under the job's result key and marks the job succeeded, in one
     /// transaction. The result row is written whether or not the lease is still held (a
     /// result is a pure function of its key, so a late duplicate is the same result); the
@@ -670,131 +747,197 @@ impl Store {
         result: &serde_json::Value,
         next_lease_ms: Option<i64>,
     ) -> Result<(bool, Option<Job>), StoreError> {
-        let now = now_ms();
-        // The one-statement PostgreSQL path cannot write webhook events (their matching needs
-        // several reads), so it runs only while no webhook is registered. A webhook registered
-        // while a job is completing may miss that one job's end.
-        if self.backend() == Backend::Postgres && !crate::webhooks::any_registered(self).await? {
-            return self
-                .complete_then_claim_postgres(id, owner, result, next_lease_ms, now)
-                .await;
-        }
-        let (_turn, mut tx) = self.begin_queue_write().await?;
-        // The result row takes its key and kind from the job row in the same statement.
-        // (SQLite parses `ON CONFLICT` after `INSERT … SELECT` as an upsert only when the
-        // SELECT has a WHERE clause, which this one has.)
-        let written = sqlx::query(
-            "INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
-             SELECT result_key, kind, id, $1, $2, $3 FROM jobs WHERE id = $4 \
-             ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, updated_ms = excluded.updated_ms",
-        )
-        .bind(result.to_string())
-        .bind(now)
-        .bind(now)
-        .bind(id.to_string())
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        if written == 0 {
-            return Err(StoreError::NotFound {
-                entity: "job",
-                id: id.to_string(),
-            });
-        }
-        let n = sqlx::query(
-            "UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
-             finished_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4",
-        )
-        .bind(now)
-        .bind(now)
-        .bind(id.to_string())
-        .bind(owner)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        if n == 1 {
-            crate::webhooks::record_job_end(&mut tx, id).await?;
-        }
-        let next = match next_lease_ms {
-            Some(lease_ms) => claim_row(self.backend(), &mut *tx, owner, lease_ms, now).await?,
-            None => None,
-        };
-        tx.commit().await?;
-        Ok((n == 1, next.as_ref().map(job_from_row).transpose()?))
+        let mut done = self
+            .complete_many_then_claim(
+                owner,
+                &[(id, result.clone())],
+                next_lease_ms.map(|l| (l, 1)),
+            )
+            .await?;
+        Ok((done.succeeded.contains(&id), done.next.pop()))
     }
 
-    /// [`Store::complete_then_claim`] on PostgreSQL: the same three writes as data-modifying
-    /// CTEs of one statement, which is its own transaction. This is the one place where the
-    /// two backends run different SQL for the same step, for a measured reason: each round
-    /// trip inside a transaction costs a network hop and, on a busy machine, a scheduling
-    /// delay of both processes, and this is the statement every successful job goes
-    /// through (five round trips become one; see `orchesis bench queue`). SQLite has no
-    /// data-modifying CTEs and no network hop. All CTEs see one snapshot: the result row reads
-    /// the job row as it was before `done` changed it, and `next` cannot pick the job being
-    /// completed (it is running). The contract suite runs both paths.
+    /// [`Store::complete`] for several jobs of one owner, and with `next = Some((lease_ms,
+    /// n))` a claim of up to `n` more, all in one transaction: a worker that runs a batch of
+    /// short jobs commits once per batch (on PostgreSQL every commit waits for the WAL to
+    /// reach the disk, a few milliseconds here). Each job is judged on its own: results are
+    /// upserted under their keys whether or not the lease is still held, and only jobs whose
+    /// lease `owner` still holds are marked succeeded (and their webhook events recorded).
+    /// A job that does not exist is `NotFound`, and then nothing is written or claimed.
+    pub async fn complete_many_then_claim(
+        &self,
+        owner: &str,
+        done: &[(Uuid, serde_json::Value)],
+        next: Option<(i64, usize)>,
+    ) -> Result<Completed, StoreError> {
+        let now = now_ms();
+        if self.backend() == Backend::Postgres {
+            if let Some(completed) = self
+                .complete_many_then_claim_postgres(owner, done, next, now)
+                .await?
+            {
+                return Ok(completed);
+            }
+            // A webhook is registered: its events need the transaction below.
+        }
+        let (_turn, mut tx) = self.begin_queue_write().await?;
+        let mut succeeded = Vec::with_capacity(done.len());
+        for (id, result) in done {
+            // The result row takes its key and kind from the job row in the same statement.
+            // (SQLite parses `ON CONFLICT` after `INSERT … SELECT` as an upsert only when the
+            // SELECT has a WHERE clause, which this one has.)
+            let written = sqlx::query(
+                "INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
+                 SELECT result_key, kind, id, $1, $2, $3 FROM jobs WHERE id = $4 \
+                 ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, updated_ms = excluded.updated_ms",
+            )
+            .bind(result.to_string())
+            .bind(now)
+            .bind(now)
+            .bind(id.to_string())
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            if written == 0 {
+                // Dropping `tx` rolls back what this call wrote so far.
+                return Err(StoreError::NotFound {
+                    entity: "job",
+                    id: id.to_string(),
+                });
+            }
+            let n = sqlx::query(
+                "UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
+                 finished_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4",
+            )
+            .bind(now)
+            .bind(now)
+            .bind(id.to_string())
+            .bind(owner)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            if n == 1 {
+                crate::webhooks::record_job_end(&mut tx, *id).await?;
+                succeeded.push(*id);
+            }
+        }
+        let next = match next {
+            Some((lease_ms, n)) => {
+                claim_rows(self.backend(), &mut *tx, owner, lease_ms, n, now).await?
+            }
+            None => Vec::new(),
+        };
+        tx.commit().await?;
+        Ok(Completed { succeeded, next })
+    }
+
+    /// [`Store::complete_many_then_claim`] on PostgreSQL while no webhook is registered: the
+    /// same writes as data-modifying CTEs of one statement, which is its own transaction;
+    /// `None` (having written nothing) when a webhook is registered, whose events need
+    /// several reads. Checking for webhooks inside the statement costs no round trip and
+    /// sees the same snapshot as the writes, as `record_job_end` would. This is the one place
+    /// where the two backends run different SQL for the same step, for a measured reason:
+    /// each round trip inside a transaction costs a network hop and, on a busy machine, a
+    /// scheduling delay of both processes, and this is the statement every successful job
+    /// goes through (see `orchesis bench queue`). SQLite has no data-modifying CTEs and no
+    /// network hop. All CTEs see one snapshot: the result rows read the job rows as they
+    /// were before `done` changed them, and `next` cannot pick a job being completed (it is
+    /// running). The contract suite runs both paths.
     ///
     /// Order matters, and PostgreSQL does not promise one between CTEs, so the `LATERAL`
     /// join makes `next` run only after `done` has. The claim's `FOR UPDATE SKIP LOCKED` can
     /// lock a row it then does not return (a row that looked queued in a statement snapshot
     /// taken before its claim committed, and fails the recheck) and keeps that lock until
-    /// commit. Had `next` run first, two completions could each hold such a lock on the job
+    /// commit. Had `next` run first, two completions could each hold such a lock on a job
     /// the other was completing and wait for each other: the bench hit that deadlock. With
-    /// `done` first, a statement that waits on a job's row holds no other job row yet.
-    async fn complete_then_claim_postgres(
+    /// `done` first, a statement that waits on a job's row holds no other job row yet. Two
+    /// jobs of one batch may share a result key (a duplicate submission): `DISTINCT ON`
+    /// writes it once, as an upsert may touch a row only once per statement.
+    async fn complete_many_then_claim_postgres(
         &self,
-        id: Uuid,
         owner: &str,
-        result: &serde_json::Value,
-        next_lease_ms: Option<i64>,
+        done: &[(Uuid, serde_json::Value)],
+        next: Option<(i64, usize)>,
         now: i64,
-    ) -> Result<(bool, Option<Job>), StoreError> {
-        let next = if next_lease_ms.is_some() {
-            format!(
-                "UPDATE jobs SET state = 'running', lease_owner = $4, lease_expires_ms = $5, heartbeat_ms = $2, \
-                 attempts = attempts + 1, updated_ms = $2 \
-                 WHERE EXISTS (SELECT 1 FROM jobs WHERE id = $3) AND id = \
-                 (SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $2 \
-                 ORDER BY priority DESC, id LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING {JOB_COLUMNS}"
-            )
-        } else {
-            // Typed like the claim's RETURNING, with no row.
-            format!("SELECT {JOB_COLUMNS} FROM jobs WHERE FALSE AND $5::BIGINT IS NULL")
-        };
+    ) -> Result<Option<Completed>, StoreError> {
+        let input = serde_json::Value::Array(
+            done.iter()
+                .map(|(id, result)| serde_json::json!({ "id": id, "data": result.to_string() }))
+                .collect(),
+        );
         let sql = format!(
-            "WITH done AS (\
+            "WITH input AS (SELECT c.id, c.data FROM json_to_recordset($1::json) AS c(id TEXT, data TEXT)), \
+             found AS (SELECT j.id, j.result_key, j.kind, i.data FROM jobs j JOIN input i ON i.id = j.id), \
+             go AS (SELECT NOT EXISTS (SELECT 1 FROM webhooks) AS hookless, (SELECT COUNT(*) FROM found) AS n_found), \
+             done AS (\
                 UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
-                finished_ms = $2, updated_ms = $2 WHERE id = $3 AND lease_owner = $4 RETURNING id\
+                finished_ms = $2, updated_ms = $2 \
+                WHERE (SELECT hookless AND n_found = $4 FROM go) AND id = ANY(ARRAY(SELECT id FROM input)) \
+                AND lease_owner = $3 RETURNING id\
              ), written AS (\
                 INSERT INTO job_results (key, kind, job_id, data, created_ms, updated_ms) \
-                SELECT result_key, kind, id, $1, $2, $2 FROM jobs WHERE id = $3 \
+                SELECT DISTINCT ON (result_key) result_key, kind, id, data, $2, $2 FROM found \
+                WHERE (SELECT hookless AND n_found = $4 FROM go) ORDER BY result_key, id \
                 ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, data = excluded.data, \
                 updated_ms = excluded.updated_ms RETURNING key\
-             ), next AS ({next}) \
-             SELECT d.n_done, w.n_written, nx.* \
-             FROM (SELECT COUNT(*) AS n_done FROM done) AS d \
+             ), next AS (\
+                UPDATE jobs SET state = 'running', lease_owner = $3, lease_expires_ms = $5, heartbeat_ms = $2, \
+                attempts = attempts + 1, updated_ms = $2 \
+                WHERE (SELECT hookless AND n_found = $4 FROM go) AND id = ANY(ARRAY(\
+                SELECT id FROM jobs WHERE state = 'queued' AND run_after_ms <= $2 \
+                ORDER BY priority DESC, id LIMIT $6 FOR UPDATE SKIP LOCKED)) RETURNING {JOB_COLUMNS}\
+             ) \
+             SELECT g.hookless, g.n_found, d.done_ids, w.n_written, nx.* \
+             FROM go AS g \
+             CROSS JOIN (SELECT COUNT(*) AS n_done, string_agg(id, ',') AS done_ids FROM done) AS d \
              CROSS JOIN (SELECT COUNT(*) AS n_written FROM written) AS w \
              LEFT JOIN LATERAL (SELECT * FROM next WHERE d.n_done >= 0) AS nx ON TRUE"
         );
-        let row = sqlx::query(&sql)
-            .bind(result.to_string())
+        let (lease_ms, n_next) = next.unwrap_or((0, 0));
+        let rows = sqlx::query(&sql)
+            .bind(input.to_string())
             .bind(now)
-            .bind(id.to_string())
             .bind(owner)
-            .bind(now + next_lease_ms.unwrap_or(0))
-            .fetch_one(self.pool())
+            .bind(done.len() as i64)
+            .bind(now + lease_ms)
+            .bind(n_next as i64)
+            .fetch_all(self.pool())
             .await?;
-        if row.try_get::<i64, _>("n_written")? == 0 {
+        let Some(first) = rows.first() else {
+            return Err(corrupt("the completion statement returned no row"));
+        };
+        if !first.try_get::<bool, _>("hookless")? {
+            return Ok(None);
+        }
+        if first.try_get::<i64, _>("n_found")? != done.len() as i64 {
+            // Nothing was written; name a job that does not exist.
+            let mut missing = done[0].0;
+            for (id, _) in done {
+                if matches!(self.get_job(*id).await, Err(StoreError::NotFound { .. })) {
+                    missing = *id;
+                    break;
+                }
+            }
             return Err(StoreError::NotFound {
                 entity: "job",
-                id: id.to_string(),
+                id: missing.to_string(),
             });
         }
-        let succeeded = row.try_get::<i64, _>("n_done")? == 1;
-        let next = match row.try_get::<Option<String>, _>("id")? {
-            Some(_) => Some(job_from_row(&row)?),
-            None => None,
-        };
-        Ok((succeeded, next))
+        let succeeded = first
+            .try_get::<Option<String>, _>("done_ids")?
+            .unwrap_or_default()
+            .split(',')
+            .filter(|s| !s.is_empty())
+            .map(|s| Uuid::parse_str(s).map_err(corrupt))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut next = Vec::new();
+        for row in &rows {
+            if row.try_get::<Option<String>, _>("id")?.is_some() {
+                next.push(job_from_row(row)?);
+            }
+        }
+        next.sort_by(|a, b| b.priority.cmp(&a.priority).then(a.id.cmp(&b.id)));
+        Ok(Some(Completed { succeeded, next }))
     }
 
     /// Records a failed attempt: back to `queued` after a backoff, or `dead` once the job has
@@ -888,25 +1031,33 @@ impl Store {
     /// at once, and the attempt it was on is not counted (it did not fail). Only the lease
     /// holder can; returns whether it did.
     pub async fn release(&self, id: Uuid, owner: &str) -> Result<bool, StoreError> {
+        Ok(self.release_many(owner, &[id]).await? == 1)
+    }
+
+    /// [`Store::release`] for several jobs in one statement (a worker's unstarted batch, or
+    /// all it holds at shutdown). Returns how many `owner` still held and gave back.
+    pub async fn release_many(&self, owner: &str, ids: &[Uuid]) -> Result<u64, StoreError> {
+        if ids.is_empty() {
+            return Ok(0);
+        }
         let now = now_ms();
         let (_turn, mut tx) = self.begin_queue_write().await?;
-        let n = sqlx::query(
+        let sql = format!(
             "UPDATE jobs SET state = 'queued', attempts = attempts - 1, lease_owner = NULL, lease_expires_ms = NULL, \
-             run_after_ms = $1, updated_ms = $2 WHERE id = $3 AND lease_owner = $4",
-        )
-        .bind(now)
-        .bind(now)
-        .bind(id.to_string())
-        .bind(owner)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
+             run_after_ms = $1, updated_ms = $2 WHERE lease_owner = $3 AND id IN ({})",
+            placeholders(4, ids.len())
+        );
+        let mut query = sqlx::query(&sql).bind(now).bind(now).bind(owner);
+        for id in ids {
+            query = query.bind(id.to_string());
+        }
+        let n = query.execute(&mut *tx).await?.rows_affected();
         if n > 0 {
             self.announce(&mut tx).await?;
         }
         tx.commit().await?;
         self.wake_local(n as usize);
-        Ok(n == 1)
+        Ok(n)
     }
 
     /// Cancels a job that has not finished. A running job's worker learns of it at its next

@@ -554,14 +554,6 @@ impl Store {
 /// Queues one event per matching webhook for job `job_id`, which has just ended inside `tx`.
 /// Called by the job queue from the transaction that ends the job (the outbox): the event
 /// commits with the end, or neither does.
-/// Whether any webhook is registered (one indexed read).
-pub(crate) async fn any_registered(store: &Store) -> Result<bool, StoreError> {
-    let found: Option<i64> = sqlx::query_scalar("SELECT 1 FROM webhooks LIMIT 1")
-        .fetch_optional(store.pool())
-        .await?;
-    Ok(found.is_some())
-}
-
 pub(crate) async fn record_job_end(
     tx: &mut sqlx::Transaction<'static, sqlx::Any>,
     job_id: Uuid,

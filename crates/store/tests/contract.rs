@@ -61,6 +61,7 @@ contract!(
     queue_wakes_local_workers,
     queue_depth_and_result_meta,
     queue_completion_claims_the_next_job,
+    queue_batches_claim_and_complete_together,
 );
 
 fn session(title: &str) -> SessionData {
@@ -1279,4 +1280,164 @@ async fn queue_notify_reaches_other_stores_postgres() {
     listening.close().await;
     other.close().await;
     db.drop_database().await.unwrap();
+}
+
+/// A worker's local batch: claimed in one statement, its leases renewed together, the
+/// unstarted rest released, its successes reported (and the next batch claimed) in one
+/// transaction, with every per-job rule of a single completion.
+async fn queue_batches_claim_and_complete_together(store: Store) {
+    let new = |i: usize| NewJob {
+        inputs: vec![format!("batch-{i}")],
+        ..NewJob::new(JobKind::Noop, serde_json::json!({}))
+    };
+    let jobs = store
+        .enqueue_many("t", &(0..60).map(new).collect::<Vec<_>>())
+        .await
+        .unwrap();
+    // One claim of five returns five jobs in claim order, each under its own lease.
+    let five = store.claim_many("solo", 60_000, 5).await.unwrap();
+    let ids: Vec<Uuid> = five.iter().map(|j| j.id).collect();
+    assert_eq!(ids, jobs[..5].iter().map(|j| j.id).collect::<Vec<_>>());
+    assert!(
+        five.iter()
+            .all(|j| j.state == JobState::Running && j.attempts == 1)
+    );
+    // A cancelled job loses its lease: renewal keeps only the others.
+    store.cancel_job("t", ids[4]).await.unwrap();
+    let mut kept = store.renew_leases("solo", 60_000, &ids).await.unwrap();
+    kept.sort();
+    assert_eq!(kept, ids[..4].to_vec());
+    assert!(
+        store
+            .renew_leases("thief", 60_000, &ids)
+            .await
+            .unwrap()
+            .is_empty()
+    );
+    // The two not started go back, runnable at once and their attempt not counted.
+    assert_eq!(store.release_many("solo", &ids[2..4]).await.unwrap(), 2);
+    assert_eq!(store.get_job(ids[2]).await.unwrap().attempts, 0);
+    // A missing job fails the whole report: nothing written, nothing claimed.
+    let missing = Uuid::now_v7();
+    let err = store
+        .complete_many_then_claim(
+            "solo",
+            &[
+                (ids[0], serde_json::json!(0)),
+                (missing, serde_json::json!(0)),
+            ],
+            Some((60_000, 3)),
+        )
+        .await
+        .unwrap_err();
+    assert!(matches!(err, StoreError::NotFound { .. }), "{err:?}");
+    assert_eq!(
+        store.get_job(ids[0]).await.unwrap().state,
+        JobState::Running
+    );
+    assert_eq!(store.job_result(&jobs[0].result_key).await.unwrap(), None);
+    // Success is per job: the cancelled one keeps its state but its result is stored.
+    let done = store
+        .complete_many_then_claim(
+            "solo",
+            &[
+                (ids[0], serde_json::json!(0)),
+                (ids[1], serde_json::json!(1)),
+                (ids[4], serde_json::json!(4)),
+            ],
+            Some((60_000, 3)),
+        )
+        .await
+        .unwrap();
+    let mut succeeded = done.succeeded.clone();
+    succeeded.sort();
+    assert_eq!(succeeded, ids[..2].to_vec());
+    assert_eq!(
+        store.get_job(ids[4]).await.unwrap().state,
+        JobState::Cancelled
+    );
+    assert_eq!(
+        store.job_result(&jobs[4].result_key).await.unwrap(),
+        Some(serde_json::json!(4))
+    );
+    // The next batch starts with the released jobs (they come first by id).
+    let next: Vec<Uuid> = done.next.iter().map(|j| j.id).collect();
+    assert_eq!(next, vec![ids[2], ids[3], jobs[5].id]);
+    assert!(done.next.iter().all(|j| j.attempts == 1));
+    let mut all: Vec<Uuid> = ids[..2].iter().chain(&ids[4..5]).copied().collect();
+    let mut first = done.next;
+    // 8 workers claiming in batches of 5 and then only through their reports: every job is
+    // claimed exactly once, on its first attempt.
+    let mut tasks = Vec::new();
+    for w in 0..8 {
+        let store = store.clone();
+        let mut batch = if w == 0 {
+            std::mem::take(&mut first)
+        } else {
+            Vec::new()
+        };
+        tasks.push(tokio::spawn(async move {
+            let owner = if w == 0 {
+                "solo".to_owned()
+            } else {
+                format!("w{w}")
+            };
+            if batch.is_empty() {
+                batch = store.claim_many(&owner, 60_000, 5).await.unwrap();
+            }
+            let mut mine = Vec::new();
+            while !batch.is_empty() {
+                for j in &batch {
+                    assert_eq!((j.state, j.attempts), (JobState::Running, 1));
+                    assert_eq!(j.lease_owner.as_deref(), Some(owner.as_str()));
+                }
+                let report: Vec<(Uuid, serde_json::Value)> =
+                    batch.iter().map(|j| (j.id, serde_json::json!(1))).collect();
+                let done = store
+                    .complete_many_then_claim(&owner, &report, Some((60_000, 5)))
+                    .await
+                    .unwrap();
+                assert_eq!(done.succeeded.len(), batch.len());
+                mine.extend(batch.iter().map(|j| j.id));
+                batch = done.next;
+            }
+            mine
+        }));
+    }
+    for t in tasks {
+        all.extend(t.await.unwrap());
+    }
+    let n = all.len();
+    all.sort();
+    all.dedup();
+    assert_eq!((n, all.len()), (60, 60), "no job claimed twice");
+    let (states, results) = store.job_counts().await.unwrap();
+    assert_eq!(
+        (states, results),
+        (
+            vec![(JobState::Cancelled, 1), (JobState::Succeeded, 59)],
+            60
+        )
+    );
+    // Two jobs with one result key (a duplicate submission) in one report: one row.
+    let twins = store
+        .enqueue_many("t", &[new(1000), new(1000)])
+        .await
+        .unwrap();
+    let both = store.claim_many("solo", 60_000, 5).await.unwrap();
+    assert_eq!(both.len(), 2);
+    let done = store
+        .complete_many_then_claim(
+            "solo",
+            &[
+                (twins[0].id, serde_json::json!("a")),
+                (twins[1].id, serde_json::json!("a")),
+            ],
+            None,
+        )
+        .await
+        .unwrap();
+    assert_eq!(done.succeeded.len(), 2);
+    assert!(done.next.is_empty());
+    assert_eq!(store.job_counts().await.unwrap().1, 61);
 }

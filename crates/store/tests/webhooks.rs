@@ -42,6 +42,7 @@ contract!(
     every_job_end_writes_one_event,
     claims_are_exclusive_and_leases_expire,
     attempts_are_owner_checked_and_run_out,
+    batch_reports_write_one_event_per_job,
 );
 
 async fn hook(store: &Store) -> uuid::Uuid {
@@ -302,4 +303,38 @@ async fn attempts_are_owner_checked_and_run_out(store: Store) {
     // Deleting the webhook takes its log with it.
     store.delete_webhook("t", webhook).await.unwrap();
     assert!(store.webhook_attempts(webhook, None, 100).await.is_err());
+}
+
+/// A worker's batch reported in one transaction while a webhook is registered: one event
+/// per job that succeeded, none for a job whose lease was lost, and the next batch claimed.
+async fn batch_reports_write_one_event_per_job(store: Store) {
+    hook(&store).await;
+    let new = |i: usize| NewJob {
+        inputs: vec![format!("b{i}")],
+        ..NewJob::new(JobKind::Noop, serde_json::json!({}))
+    };
+    let jobs = store
+        .enqueue_many("t", &(0..6).map(new).collect::<Vec<_>>())
+        .await
+        .unwrap();
+    let batch = store.claim_many("w", 60_000, 3).await.unwrap();
+    assert_eq!(batch.len(), 3);
+    store.cancel_job("t", batch[2].id).await.unwrap();
+    let report: Vec<(uuid::Uuid, serde_json::Value)> = batch
+        .iter()
+        .map(|j| (j.id, serde_json::json!({"ok": 1})))
+        .collect();
+    let done = store
+        .complete_many_then_claim("w", &report, Some((60_000, 3)))
+        .await
+        .unwrap();
+    assert_eq!(done.succeeded.len(), 2);
+    assert_eq!(done.next.len(), 3);
+    let mut want = vec![
+        (jobs[0].id, "job.succeeded".to_owned()),
+        (jobs[1].id, "job.succeeded".to_owned()),
+        (jobs[2].id, "job.cancelled".to_owned()),
+    ];
+    want.sort();
+    assert_eq!(drain(&store).await, want);
 }
