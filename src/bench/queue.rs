@@ -5,18 +5,23 @@
 //! Each timed run starts from an empty, migrated store. A producer task enqueues `noop`
 //! jobs (params `{}`, so they do nothing; distinct `inputs`, so every job has its own result
 //! key) in transactions of [`ENQUEUE_BATCH`] while [`WORKERS`] workers drain the queue
-//! concurrently. The workers are the real [`Worker`] (`claim`, or the claim that rides on
-//! the previous job's completion; then the blocking pool, the heartbeat task and the
-//! completion), in the same loop as the pool's, but timing each claim. A warm-up of a few
-//! hundred jobs on the same store opens the pool's connections first.
+//! concurrently. The workers are the real [`Worker`] (a claim, or the claim that rides on
+//! the previous batch's report; then [`Worker::run_batch`]: the blocking pool, the heartbeat
+//! task and the report), in the same loop as the pool's, but timing each claim. Like the
+//! pool's workers they claim local batches: one job after idling, then twice as many after
+//! each batch of short jobs, at most [`CLAIM_BATCH_MAX`]; every job is still claimed,
+//! leased, run and marked succeeded with its result row written, one by one in the rows,
+//! and only the commits are shared. A warm-up of a few hundred jobs on the same store
+//! opens the pool's connections first.
 //!
 //! Cases `queue_sqlite` and `queue_postgres` (figures beyond the common fields, which time
 //! whole runs from the first enqueue until the last job has succeeded):
 //! - `jobs_per_s`: jobs ÷ the median run's time;
-//! - `claim_p50_ms`, `claim_p99_ms`: latency of the claims that returned a job, over all
-//!   timed runs; a claim made in a completion's transaction counts that whole transaction
-//!   (an upper bound on the claim's share);
-//! - `jobs`, `workers`, `enqueue_batch`, `claims`.
+//! - `claim_p50_ms`, `claim_p99_ms`: latency of the claim statements that returned jobs,
+//!   over all timed runs; a claim made in a report's transaction counts that whole
+//!   transaction (an upper bound on the claim's share);
+//! - `claims` (such statements), `jobs_per_claim` (jobs they returned, on average),
+//!   `claim_batch_max`, `jobs`, `workers`, `enqueue_batch`.
 //!
 //! PostgreSQL comes from `--database-url` or `ORCHESIS_TEST_POSTGRES_URL`; when neither is
 //! set or the server cannot be reached (or refuses `CREATE DATABASE`), the case is skipped
@@ -36,7 +41,7 @@ use tokio::sync::Semaphore;
 use tokio_util::sync::CancellationToken;
 
 use super::{Record, Timing};
-use crate::worker::{RunOutcome, Worker};
+use crate::worker::{CLAIM_BATCH_MAX, RunOutcome, Worker};
 
 const SUITE: &str = "queue";
 /// Workers draining the queue, as the target states.
@@ -143,13 +148,14 @@ async fn postgres_case(plan: &Plan, admin_url: &str) -> anyhow::Result<Record> {
 /// One run's wall time and the latency of each claim that returned a job.
 struct RunResult {
     ms: f64,
-    claims_ms: Vec<f64>,
+    /// Every claim that returned jobs: its latency (ms) and how many jobs it returned.
+    claims: Vec<(f64, usize)>,
 }
 
 /// Warms the store up, then times `jobs` jobs from the first enqueue to the last success.
 async fn timed_run(store: &Store, jobs: usize, run: usize) -> anyhow::Result<RunResult> {
     drain(store, WARMUP_JOBS, &format!("warmup-{run}")).await?;
-    let (elapsed, claims_ms) = drain(store, jobs, &format!("run-{run}")).await?;
+    let (elapsed, claims) = drain(store, jobs, &format!("run-{run}")).await?;
     let (states, results) = store.job_counts().await?;
     let succeeded = states
         .iter()
@@ -163,14 +169,19 @@ async fn timed_run(store: &Store, jobs: usize, run: usize) -> anyhow::Result<Run
     }
     Ok(RunResult {
         ms: elapsed.as_secs_f64() * 1e3,
-        claims_ms,
+        claims,
     })
 }
 
 /// Enqueues `jobs` noop jobs (inputs tagged `tag`) while `WORKERS` workers run them; returns
 /// the time from the first enqueue until the last job succeeded, and the latency of every
 /// claim that returned a job.
-async fn drain(store: &Store, jobs: usize, tag: &str) -> anyhow::Result<(Duration, Vec<f64>)> {
+async fn drain(
+    store: &Store,
+    jobs: usize,
+    tag: &str,
+) -> anyhow::Result<(Duration, Vec<(f64, usize)>)> {
+    let jobs_total = jobs;
     let start = Instant::now();
     let succeeded = Arc::new(AtomicUsize::new(0));
     let done = CancellationToken::new();
@@ -187,50 +198,51 @@ async fn drain(store: &Store, jobs: usize, tag: &str) -> anyhow::Result<(Duratio
         );
         workers.spawn(async move {
             let wake = store.job_wake();
-            let mut claims_ms = Vec::new();
+            let mut claims = Vec::new();
             // Any error ends the whole drain, so no worker waits for jobs that never come.
             let _stop_all_on_exit = done.clone().drop_guard();
-            let mut next = None;
+            let mut next = Vec::new();
             while !done.is_cancelled() {
-                let job = match next.take() {
-                    Some(job) => job,
-                    None => {
-                        let t = Instant::now();
-                        let Some(job) = worker.claim().await? else {
-                            tokio::select! {
-                                () = wake.notified() => {}
-                                () = tokio::time::sleep(POLL) => {}
-                                () = done.cancelled() => {}
-                            }
-                            continue;
-                        };
-                        claims_ms.push(t.elapsed().as_secs_f64() * 1e3);
-                        job
-                    }
+                let jobs = if next.is_empty() {
+                    let t = Instant::now();
+                    let Some(job) = worker.claim().await? else {
+                        tokio::select! {
+                            () = wake.notified() => {}
+                            () = tokio::time::sleep(POLL) => {}
+                            () = done.cancelled() => {}
+                        }
+                        continue;
+                    };
+                    claims.push((t.elapsed().as_secs_f64() * 1e3, 1));
+                    vec![job]
+                } else {
+                    std::mem::take(&mut next)
                 };
                 // As the pool does: there may be more, let another idle worker look.
                 wake.notify_one();
-                let (outcome, claimed) = worker.run_then_claim(job, true).await?;
-                if let Some((job, took)) = claimed {
+                let batch = worker.run_batch(jobs, true).await?;
+                if let (Some(took), false) = (batch.claim_took, batch.next.is_empty()) {
                     // The claim rode on the completion: its time is the whole completing
                     // transaction's, an upper bound.
-                    claims_ms.push(took.as_secs_f64() * 1e3);
-                    next = Some(job);
+                    claims.push((took.as_secs_f64() * 1e3, batch.next.len()));
                 }
-                match outcome {
-                    RunOutcome::Done(Some(JobState::Succeeded)) => {
-                        if succeeded.fetch_add(1, Ordering::SeqCst) + 1 == jobs {
-                            let _ = finished.set(start.elapsed());
-                            done.cancel();
+                next = batch.next;
+                for (_, outcome) in batch.done {
+                    match outcome {
+                        RunOutcome::Done(Some(JobState::Succeeded)) => {
+                            if succeeded.fetch_add(1, Ordering::SeqCst) + 1 == jobs_total {
+                                let _ = finished.set(start.elapsed());
+                                done.cancel();
+                            }
                         }
+                        other => bail!("a noop job ended {other:?}"),
                     }
-                    other => bail!("a noop job ended {other:?}"),
                 }
             }
-            if next.is_some() {
+            if !next.is_empty() {
                 bail!("a job was claimed after the last one succeeded");
             }
-            Ok(claims_ms)
+            Ok(claims)
         });
     }
     let producer = {
@@ -254,31 +266,38 @@ async fn drain(store: &Store, jobs: usize, tag: &str) -> anyhow::Result<(Duratio
         })
     };
     producer.await.context("producer task")??;
-    let mut claims_ms = Vec::with_capacity(jobs);
+    let mut claims = Vec::with_capacity(jobs);
     while let Some(r) = workers.join_next().await {
-        claims_ms.extend(r.context("worker task")??);
+        claims.extend(r.context("worker task")??);
     }
     let elapsed = finished
         .get()
         .copied()
         .context("the workers stopped before every job succeeded")?;
-    Ok((elapsed, claims_ms))
+    Ok((elapsed, claims))
 }
 
 fn record(case: &str, backend: &str, plan: &Plan, results: Vec<RunResult>) -> Record {
     let timing = Timing::from_samples(results.iter().map(|r| r.ms).collect());
-    let mut claims: Vec<f64> = results.into_iter().flat_map(|r| r.claims_ms).collect();
+    let all: Vec<(f64, usize)> = results.into_iter().flat_map(|r| r.claims).collect();
+    let claimed: usize = all.iter().map(|c| c.1).sum();
+    let mut claims: Vec<f64> = all.iter().map(|c| c.0).collect();
     claims.sort_by(f64::total_cmp);
     Record::new(SUITE, case, timing)
         .with("backend", backend)
         .with("jobs", plan.jobs)
         .with("workers", WORKERS)
         .with("enqueue_batch", ENQUEUE_BATCH)
+        .with("claim_batch_max", CLAIM_BATCH_MAX)
         .with(
             "jobs_per_s",
             round1(plan.jobs as f64 / (timing.median_ms / 1e3)),
         )
         .with("claims", claims.len())
+        .with(
+            "jobs_per_claim",
+            round3(claimed as f64 / claims.len().max(1) as f64),
+        )
         .with("claim_p50_ms", round3(percentile(&claims, 0.50)))
         .with("claim_p99_ms", round3(percentile(&claims, 0.99)))
 }

@@ -16,6 +16,7 @@ mod import;
 mod noop;
 mod notate;
 
+use std::collections::{HashSet, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -36,6 +37,34 @@ pub enum RunOutcome {
     /// No job was runnable.
     Empty,
 }
+
+/// What [`Worker::run_batch`] did.
+#[derive(Debug, Default)]
+pub struct BatchOutcome {
+    /// The outcome of each job the batch ran or dropped, in the order they ended (jobs
+    /// given back to the queue unstarted are absent).
+    pub done: Vec<(uuid::Uuid, RunOutcome)>,
+    /// Jobs claimed in the transaction that reported the batch: the caller runs them next
+    /// (or releases them).
+    pub next: Vec<Job>,
+    /// How long that transaction took, when it claimed jobs.
+    pub claim_took: Option<Duration>,
+    /// A job ran longer than [`LONG_JOB`].
+    pub long: bool,
+}
+
+/// Most jobs a worker claims at once. Its batch starts at one job and doubles with every
+/// batch of short jobs; one long job brings it back to one. Eight short jobs per commit
+/// is what lifts the PostgreSQL queue past a WAL flush per job (a few ms on this disk).
+pub const CLAIM_BATCH_MAX: usize = 8;
+
+/// A job that runs longer than this is long: its batch reports the successes it holds and
+/// releases its unstarted jobs, and the worker claims one job at a time after it. Longer
+/// than a trivial job, shorter than anything a user waits for.
+pub const LONG_JOB: Duration = Duration::from_millis(20);
+
+/// First pause before retrying a report after a transient database error; it doubles.
+const REPORT_RETRY_FIRST: Duration = Duration::from_millis(50);
 
 /// How a job failed.
 #[derive(Debug)]
@@ -108,6 +137,10 @@ pub struct Worker {
     /// Cancelled when shutdown's grace period is over: a running job is told to stop and
     /// its lease released.
     abandon: CancellationToken,
+    /// Cancelled when shutdown begins: a batch starts no more jobs and releases the rest.
+    draining: CancellationToken,
+    /// Most jobs claimed at once (see [`CLAIM_BATCH_MAX`]).
+    batch_max: usize,
 }
 
 impl Worker {
@@ -120,6 +153,8 @@ impl Worker {
             cpu,
             metrics: None,
             abandon: CancellationToken::new(),
+            draining: CancellationToken::new(),
+            batch_max: CLAIM_BATCH_MAX,
         }
     }
 
@@ -142,6 +177,19 @@ impl Worker {
         self
     }
 
+    /// When `draining` is cancelled, a batch starts no more of its jobs and releases them
+    /// (see [`run_pool`]'s shutdown).
+    pub fn with_draining(mut self, draining: CancellationToken) -> Self {
+        self.draining = draining;
+        self
+    }
+
+    /// At most `n` (≥ 1) jobs per claim; 1 turns local batches off.
+    pub fn with_batch_max(mut self, n: usize) -> Self {
+        self.batch_max = n.max(1);
+        self
+    }
+
     /// The lease owner this worker claims as.
     pub fn owner(&self) -> &str {
         &self.owner
@@ -159,61 +207,100 @@ impl Worker {
     /// [`Worker::run`]; they are separate so the pool can wake a second worker between
     /// them and the queue bench can time the claim alone.
     pub async fn claim(&self) -> Result<Option<Job>, store::StoreError> {
+        Ok(self.claim_many(1).await?.pop())
+    }
+
+    /// Claims up to `n` runnable jobs for this worker in one statement, each under its own
+    /// lease (see [`Worker::run_batch`]).
+    pub async fn claim_many(&self, n: usize) -> Result<Vec<Job>, store::StoreError> {
         let start = Instant::now();
-        let job = self.store.claim(&self.owner, self.lease_ms).await?;
-        if let (Some(m), Some(_)) = (&self.metrics, &job) {
+        let jobs = self.store.claim_many(&self.owner, self.lease_ms, n).await?;
+        if let (Some(m), false) = (&self.metrics, jobs.is_empty()) {
             m.job_claim_seconds.observe(start.elapsed().as_secs_f64());
         }
-        Ok(job)
+        Ok(jobs)
     }
 
     /// Runs a job this worker has claimed, under a heartbeat, and reports its outcome.
     pub async fn run(&self, job: Job) -> Result<RunOutcome, store::StoreError> {
-        Ok(self.run_then_claim(job, false).await?.0)
+        let id = job.id;
+        let batch = self.run_batch(vec![job], false).await?;
+        Ok(batch
+            .done
+            .into_iter()
+            .find(|(j, _)| *j == id)
+            .map_or(RunOutcome::Done(None), |(_, outcome)| outcome))
     }
 
-    /// [`Worker::run`], and with `claim_next`, when the job succeeds, the claim of this
-    /// worker's next job in the transaction that records the success (one commit per job
-    /// instead of two). Returns that job with the time the claiming transaction took; the
-    /// caller runs or releases it.
-    pub async fn run_then_claim(
+    /// Runs jobs this worker has claimed (its local batch), one after another under one
+    /// heartbeat that renews every lease the worker holds, and reports them. Successes are
+    /// reported together at the end, in one transaction (one commit for the batch); with
+    /// `claim_next` that transaction also claims the next batch, of twice as many jobs (at
+    /// most [`CLAIM_BATCH_MAX`]) while jobs are short, of one after a long job. Failures are
+    /// reported at once, each in its own transaction, as before batching.
+    ///
+    /// A batch never makes a job wait behind a long one: once a job has run for
+    /// [`LONG_JOB`], the successes held so far are reported and the unstarted jobs released
+    /// to the queue (runnable at once, attempt not counted), so other workers can run them.
+    /// When the pool drains for shutdown the unstarted jobs are released too; when the
+    /// grace period ends the running job's lease is released as well.
+    pub async fn run_batch(
         &self,
-        job: Job,
+        jobs: Vec<Job>,
         claim_next: bool,
-    ) -> Result<(RunOutcome, Option<(Job, Duration)>), store::StoreError> {
-        tracing::debug!(job = %job.id, kind = %job.kind, attempt = job.attempts, "claimed");
-        let started = Instant::now();
-        let ctx = JobContext::default();
-
-        // Heartbeat: renew the lease a few times per lease period and send progress; a lost
-        // lease (or a cancel) tells the job to stop.
-        let beat = {
-            let (store, owner, ctx, id, lease_ms) = (
-                self.store.clone(),
-                self.owner.clone(),
-                ctx.clone(),
-                job.id,
-                self.lease_ms,
-            );
-            tokio::spawn(async move {
-                let mut tick =
-                    tokio::time::interval(Duration::from_millis((lease_ms / 3).max(50) as u64));
-                tick.tick().await;
-                loop {
-                    tick.tick().await;
-                    match store.heartbeat(id, &owner, lease_ms, &ctx.snapshot()).await {
-                        Ok(true) => {}
-                        Ok(false) => {
-                            ctx.stop.store(true, Ordering::Relaxed);
-                            return;
-                        }
-                        Err(e) => tracing::warn!(error = %e, "heartbeat failed; retrying"),
-                    }
-                }
-            })
+    ) -> Result<BatchOutcome, store::StoreError> {
+        let size = jobs.len();
+        let held = Arc::new(Mutex::new(Held {
+            waiting: jobs.iter().map(|j| j.id).collect(),
+            ..Held::default()
+        }));
+        let _beat = AbortOnDrop(self.spawn_heartbeat(held.clone()));
+        let mut queue: VecDeque<Job> = jobs.into();
+        let mut out = BatchOutcome::default();
+        let mut successes = Vec::new();
+        let ran = self
+            .run_queue(&mut queue, &held, &mut successes, &mut out)
+            .await;
+        // Whatever ends the batch early (drain, abandon, an error), unstarted jobs go back.
+        self.give_back(&mut queue, &held).await;
+        let stopping = self.draining.is_cancelled() || self.abandon.is_cancelled();
+        let next = match (&ran, claim_next && !stopping) {
+            (Ok(()), true) if out.long => 1,
+            (Ok(()), true) => (size * 2).clamp(1, self.batch_max),
+            _ => 0,
         };
+        self.report(&mut successes, &held, next, &mut out).await?;
+        ran?;
+        Ok(out)
+    }
 
-        let outcome = {
+    /// The loop of [`Worker::run_batch`]: runs `queue`'s jobs until it is empty, the pool
+    /// drains, or shutdown's grace period ends.
+    async fn run_queue(
+        &self,
+        queue: &mut VecDeque<Job>,
+        held: &Arc<Mutex<Held>>,
+        successes: &mut Vec<Success>,
+        out: &mut BatchOutcome,
+    ) -> Result<(), store::StoreError> {
+        while let Some(job) = queue.pop_front() {
+            if self.draining.is_cancelled() || self.abandon.is_cancelled() {
+                queue.push_front(job);
+                return Ok(());
+            }
+            let ctx = JobContext::default();
+            {
+                let mut h = lock(held);
+                h.waiting.retain(|id| *id != job.id);
+                if h.lost.contains(&job.id) {
+                    // Cancelled or expired while it waited: not ours to run.
+                    out.done.push((job.id, RunOutcome::Done(None)));
+                    continue;
+                }
+                h.running = Some((job.id, ctx.clone()));
+            }
+            tracing::debug!(job = %job.id, kind = %job.kind, attempt = job.attempts, "running");
+            let started = Instant::now();
             let permit = self.cpu.clone().acquire_owned().await;
             let (job2, ctx2) = (job.clone(), ctx.clone());
             let env = JobEnv {
@@ -225,120 +312,276 @@ impl Worker {
                 let _permit = permit;
                 execute(&job2, &ctx2, &env)
             });
-            let result = tokio::select! {
-                // A job that finishes as shutdown gives up on it still reports.
-                biased;
-                result = &mut handle => Some(result),
-                () = self.abandon.cancelled() => None,
-            };
-            beat.abort();
-            result
-        };
-        let Some(outcome) = outcome else {
-            // Shutdown's grace period is over. The blocking thread cannot be killed: it is
-            // told to stop and left behind (a cooperative job returns within moments; the
-            // process exits without waiting for one that does not). The lease goes back now,
-            // so another worker can run the job at once instead of after lease expiry.
-            ctx.stop.store(true, Ordering::Relaxed);
-            let released = self.store.release(job.id, &self.owner).await?;
-            tracing::info!(job = %job.id, released, "shutting down: job released to the queue");
-            self.observe(&job, "released", started);
-            return Ok((RunOutcome::Done(None), None));
-        };
-        if ctx.should_stop() {
-            tracing::info!(job = %job.id, "job stopped: cancelled or lease lost; not reporting");
-            self.observe(&job, "stopped", started);
-            return Ok((RunOutcome::Done(None), None));
-        }
-        let jitter: f64 = rand::random();
-        let mut next = None;
-        let state = match outcome {
-            Ok(Ok(value)) => {
-                let start = Instant::now();
-                let (succeeded, claimed) = self
-                    .store
-                    .complete_then_claim(
-                        job.id,
-                        &self.owner,
-                        &value,
-                        claim_next.then_some(self.lease_ms),
-                    )
-                    .await?;
-                // A claim that rides on a completion is timed with it (an upper bound).
-                let took = start.elapsed();
-                if let (Some(m), Some(_)) = (&self.metrics, &claimed) {
-                    m.job_claim_seconds.observe(took.as_secs_f64());
+            let long_at = tokio::time::Instant::from_std(started + LONG_JOB);
+            let outcome = loop {
+                tokio::select! {
+                    // A job that finishes as shutdown gives up on it still reports.
+                    biased;
+                    result = &mut handle => break Some(result),
+                    () = self.abandon.cancelled() => break None,
+                    () = tokio::time::sleep_until(long_at), if !out.long => {
+                        // A long job holds nothing else back: what is done is reported,
+                        // what has not started goes back to the queue.
+                        out.long = true;
+                        self.give_back(queue, held).await;
+                        self.report(successes, held, 0, out).await?;
+                    }
                 }
-                next = claimed.map(|job| (job, took));
-                succeeded.then_some(JobState::Succeeded)
+            };
+            lock(held).running = None;
+            let Some(outcome) = outcome else {
+                // Shutdown's grace period is over. The blocking thread cannot be killed: it
+                // is told to stop and left behind (a cooperative job returns within
+                // moments; the process exits without waiting for one that does not). The
+                // lease goes back now, so another worker can run the job at once instead of
+                // after lease expiry.
+                ctx.stop.store(true, Ordering::Relaxed);
+                let released = self.store.release(job.id, &self.owner).await?;
+                tracing::info!(job = %job.id, released, "shutting down: job released to the queue");
+                self.observe(&job, "released", started.elapsed());
+                out.done.push((job.id, RunOutcome::Done(None)));
+                return Ok(());
+            };
+            if ctx.should_stop() {
+                tracing::info!(job = %job.id, "job stopped: cancelled or lease lost; not reporting");
+                self.observe(&job, "stopped", started.elapsed());
+                out.done.push((job.id, RunOutcome::Done(None)));
+                continue;
             }
-            Ok(Err(JobError::Retryable(e))) => {
-                self.store
-                    .fail(job.id, &self.owner, &e, jitter, true)
-                    .await?
+            let jitter: f64 = rand::random();
+            let state = match outcome {
+                Ok(Ok(value)) => {
+                    // Reported with the rest of the batch; its lease is renewed meanwhile.
+                    lock(held).waiting.push(job.id);
+                    let took = started.elapsed();
+                    successes.push(Success { job, value, took });
+                    continue;
+                }
+                Ok(Err(JobError::Retryable(e))) => {
+                    self.store
+                        .fail(job.id, &self.owner, &e, jitter, true)
+                        .await?
+                }
+                Ok(Err(JobError::Permanent(e))) => {
+                    self.store
+                        .fail(job.id, &self.owner, &e, jitter, false)
+                        .await?
+                }
+                Err(join) => {
+                    let message = if join.is_panic() {
+                        let payload = join.into_panic();
+                        let text = payload
+                            .downcast_ref::<&str>()
+                            .map(|s| (*s).to_owned())
+                            .or_else(|| payload.downcast_ref::<String>().cloned())
+                            .unwrap_or_else(|| "unknown panic".to_owned());
+                        format!("the job panicked: {text}")
+                    } else {
+                        "the job was aborted".to_owned()
+                    };
+                    tracing::error!(job = %job.id, "{message}");
+                    self.store
+                        .fail(job.id, &self.owner, &message, jitter, true)
+                        .await?
+                }
+            };
+            if let (Some(m), Some(JobState::Queued)) = (&self.metrics, state) {
+                m.job_retries
+                    .get_or_create(&crate::metrics::KindLabels {
+                        kind: job.kind.to_string(),
+                    })
+                    .inc();
             }
-            Ok(Err(JobError::Permanent(e))) => {
-                self.store
-                    .fail(job.id, &self.owner, &e, jitter, false)
-                    .await?
+            self.observe(&job, outcome_label(state), started.elapsed());
+            out.done.push((job.id, RunOutcome::Done(state)));
+        }
+        Ok(())
+    }
+
+    /// Reports `successes` (and claims `next` jobs, if not 0) in one transaction, retrying
+    /// after transient database errors (a dropped connection, a deadlock, a busy database)
+    /// for up to half a lease, while the heartbeat keeps the leases: a completion is
+    /// idempotent (results are upserted under their key; only the lease holder marks a job
+    /// succeeded), so retrying is safe. Retries claim nothing: had the failed attempt in
+    /// fact committed, its claimed jobs would otherwise be joined by more; they come back
+    /// after lease expiry. Gives up with the last error, leaving the jobs to lease expiry
+    /// (they run again), as before retries.
+    async fn report(
+        &self,
+        successes: &mut Vec<Success>,
+        held: &Arc<Mutex<Held>>,
+        next: usize,
+        out: &mut BatchOutcome,
+    ) -> Result<(), store::StoreError> {
+        if successes.is_empty() && next == 0 {
+            return Ok(());
+        }
+        let done: Vec<(uuid::Uuid, serde_json::Value)> = successes
+            .iter()
+            .map(|s| (s.job.id, s.value.clone()))
+            .collect();
+        let give_up_at = Instant::now() + Duration::from_millis((self.lease_ms / 2) as u64);
+        let mut delay = REPORT_RETRY_FIRST;
+        let mut next = (next > 0).then_some((self.lease_ms, next));
+        let completed = loop {
+            let start = Instant::now();
+            match self
+                .store
+                .complete_many_then_claim(&self.owner, &done, next)
+                .await
+            {
+                Ok(completed) => break (completed, start.elapsed()),
+                Err(e) if e.is_transient() && Instant::now() + delay < give_up_at => {
+                    tracing::warn!(error = %e, jobs = done.len(), retry_in_ms = delay.as_millis() as u64,
+                        "reporting jobs failed; retrying");
+                    tokio::time::sleep(delay).await;
+                    delay *= 2;
+                    next = None;
+                }
+                Err(e) => return Err(e),
             }
-            Err(join) => {
-                let message = if join.is_panic() {
-                    let payload = join.into_panic();
-                    let text = payload
-                        .downcast_ref::<&str>()
-                        .map(|s| (*s).to_owned())
-                        .or_else(|| payload.downcast_ref::<String>().cloned())
-                        .unwrap_or_else(|| "unknown panic".to_owned());
-                    format!("the job panicked: {text}")
-                } else {
-                    "the job was aborted".to_owned()
+        };
+        let (completed, took) = completed;
+        {
+            let mut h = lock(held);
+            h.waiting.retain(|id| !done.iter().any(|(d, _)| d == id));
+        }
+        for s in successes.drain(..) {
+            let state = completed
+                .succeeded
+                .contains(&s.job.id)
+                .then_some(JobState::Succeeded);
+            self.observe(&s.job, outcome_label(state), s.took);
+            out.done.push((s.job.id, RunOutcome::Done(state)));
+        }
+        if !completed.next.is_empty() {
+            // A claim that rides on a completion is timed with it (an upper bound).
+            if let Some(m) = &self.metrics {
+                m.job_claim_seconds.observe(took.as_secs_f64());
+            }
+            out.claim_took = Some(took);
+        }
+        out.next.extend(completed.next);
+        Ok(())
+    }
+
+    /// Releases the jobs left in `queue` (claimed, not started) and forgets them.
+    async fn give_back(&self, queue: &mut VecDeque<Job>, held: &Arc<Mutex<Held>>) {
+        if queue.is_empty() {
+            return;
+        }
+        let ids: Vec<uuid::Uuid> = queue.drain(..).map(|j| j.id).collect();
+        lock(held).waiting.retain(|id| !ids.contains(id));
+        self.release_ids(&ids).await;
+    }
+
+    /// Heartbeat of a batch: a few times per lease period renews the running job's lease
+    /// with its progress and the leases of the jobs waiting in the batch. A lost lease (or
+    /// a cancel) stops the running job; a waiting job whose lease is gone is not run.
+    fn spawn_heartbeat(&self, held: Arc<Mutex<Held>>) -> tokio::task::JoinHandle<()> {
+        let (store, owner, lease_ms) = (self.store.clone(), self.owner.clone(), self.lease_ms);
+        tokio::spawn(async move {
+            let mut tick =
+                tokio::time::interval(Duration::from_millis((lease_ms / 3).max(50) as u64));
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                let (running, waiting) = {
+                    let h = lock(&held);
+                    (h.running.clone(), h.waiting.clone())
                 };
-                tracing::error!(job = %job.id, "{message}");
-                self.store
-                    .fail(job.id, &self.owner, &message, jitter, true)
-                    .await?
+                if let Some((id, ctx)) = running {
+                    match store.heartbeat(id, &owner, lease_ms, &ctx.snapshot()).await {
+                        Ok(true) => {}
+                        Ok(false) => ctx.stop.store(true, Ordering::Relaxed),
+                        Err(e) => tracing::warn!(error = %e, "heartbeat failed; retrying"),
+                    }
+                }
+                if !waiting.is_empty() {
+                    match store.renew_leases(&owner, lease_ms, &waiting).await {
+                        Ok(kept) => {
+                            let mut h = lock(&held);
+                            h.lost
+                                .extend(waiting.into_iter().filter(|id| !kept.contains(id)));
+                        }
+                        Err(e) => tracing::warn!(error = %e, "renewing leases failed; retrying"),
+                    }
+                }
             }
-        };
-        let outcome = match state {
-            Some(JobState::Succeeded) => "succeeded",
-            Some(JobState::Queued) => "retried",
-            Some(JobState::Dead) => "dead",
-            Some(JobState::Failed) => "failed",
-            Some(JobState::Running | JobState::Cancelled) | None => "lost",
-        };
-        if let (Some(m), Some(JobState::Queued)) = (&self.metrics, state) {
-            m.job_retries
-                .get_or_create(&crate::metrics::KindLabels {
-                    kind: job.kind.to_string(),
-                })
-                .inc();
-        }
-        self.observe(&job, outcome, started);
-        Ok((RunOutcome::Done(state), next))
+        })
     }
 
-    /// Gives a claimed job that this worker will not run back to the queue (shutdown).
-    pub async fn release(&self, job: &Job) {
-        match self.store.release(job.id, &self.owner).await {
-            Ok(_) => {
-                tracing::debug!(job = %job.id, "shutting down: released a job before running it")
-            }
+    /// Gives claimed jobs that this worker will not run back to the queue (shutdown).
+    pub async fn release(&self, jobs: &[Job]) {
+        let ids: Vec<uuid::Uuid> = jobs.iter().map(|j| j.id).collect();
+        self.release_ids(&ids).await;
+    }
+
+    async fn release_ids(&self, ids: &[uuid::Uuid]) {
+        if ids.is_empty() {
+            return;
+        }
+        match self.store.release_many(&self.owner, ids).await {
+            Ok(n) => tracing::debug!(jobs = n, "released jobs before running them"),
             Err(e) => {
-                tracing::warn!(job = %job.id, error = %e, "releasing a job failed; it runs again after its lease expires")
+                tracing::warn!(jobs = ids.len(), error = %e, "releasing jobs failed; they run again after their leases expire")
             }
         }
     }
 
-    fn observe(&self, job: &Job, outcome: &str, started: Instant) {
+    fn observe(&self, job: &Job, outcome: &str, took: Duration) {
         if let Some(m) = &self.metrics {
             m.job_duration_seconds
                 .get_or_create(&crate::metrics::JobOutcomeLabels {
                     kind: job.kind.to_string(),
                     outcome: outcome.to_owned(),
                 })
-                .observe(started.elapsed().as_secs_f64());
+                .observe(took.as_secs_f64());
         }
+    }
+}
+
+/// The metrics label of a job's state after a run.
+fn outcome_label(state: Option<JobState>) -> &'static str {
+    match state {
+        Some(JobState::Succeeded) => "succeeded",
+        Some(JobState::Queued) => "retried",
+        Some(JobState::Dead) => "dead",
+        Some(JobState::Failed) => "failed",
+        Some(JobState::Running | JobState::Cancelled) | None => "lost",
+    }
+}
+
+/// What a batch's heartbeat renews, shared with the batch's runner.
+#[derive(Debug, Default)]
+struct Held {
+    /// The job running now, with its context (for progress and the stop flag).
+    running: Option<(uuid::Uuid, JobContext)>,
+    /// Jobs held but not running: not started yet, or succeeded and not reported yet.
+    waiting: Vec<uuid::Uuid>,
+    /// Waiting jobs whose lease the heartbeat found gone (cancelled, or expired).
+    lost: HashSet<uuid::Uuid>,
+}
+
+fn lock(held: &Mutex<Held>) -> std::sync::MutexGuard<'_, Held> {
+    // The lock guards plain data and no code panics while holding it.
+    held.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// A job that succeeded and awaits its report.
+struct Success {
+    job: Job,
+    value: serde_json::Value,
+    took: Duration,
+}
+
+/// Aborts a task when dropped (the batch's heartbeat, whichever way the batch ends).
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
     }
 }
 
@@ -396,6 +639,7 @@ pub async fn run_pool(
     }
     let cpu = Arc::new(Semaphore::new(config.workers));
     let abandon = CancellationToken::new();
+    let draining = CancellationToken::new();
     let host = std::process::id();
     let mut tasks = tokio::task::JoinSet::new();
     for i in 0..config.workers {
@@ -406,38 +650,38 @@ pub async fn run_pool(
             cpu.clone(),
         )
         .with_blobs(config.blobs.clone())
-        .with_abandon(abandon.clone());
+        .with_abandon(abandon.clone())
+        .with_draining(draining.clone());
         if let Some(m) = &config.metrics {
             worker = worker.with_metrics(m.clone());
         }
         let (wake, mut shutdown, poll) = (wake.clone(), shutdown.clone(), config.poll);
         tasks.spawn(async move {
-            // A job claimed together with the last one's success.
-            let mut next: Option<Job> = None;
+            // Jobs claimed together with the last batch's successes.
+            let mut next: Vec<Job> = Vec::new();
             loop {
                 if *shutdown.borrow() {
-                    if let Some(job) = next.take() {
-                        worker.release(&job).await;
-                    }
+                    worker.release(&next).await;
                     return;
                 }
-                let claimed = match next.take() {
-                    Some(job) => Ok(Some(job)),
-                    None => worker.claim().await,
+                let claimed = if next.is_empty() {
+                    worker.claim().await.map(|job| job.into_iter().collect())
+                } else {
+                    Ok(std::mem::take(&mut next))
                 };
                 match claimed {
-                    Ok(Some(job)) => {
+                    Ok(jobs) if !jobs.is_empty() => {
                         // There may be more: let another idle worker look too. (One
                         // announcement can stand for a whole batch of jobs.)
                         wake.notify_one();
                         let claim_next = !*shutdown.borrow();
-                        match worker.run_then_claim(job, claim_next).await {
-                            Ok((_, claimed)) => next = claimed.map(|(job, _)| job),
-                            Err(e) => tracing::warn!(error = %e, "reporting a job failed; its lease will expire"),
+                        match worker.run_batch(jobs, claim_next).await {
+                            Ok(batch) => next = batch.next,
+                            Err(e) => tracing::warn!(error = %e, "reporting jobs failed; their leases will expire"),
                         }
                         continue;
                     }
-                    Ok(None) => {}
+                    Ok(_) => {}
                     Err(e) => tracing::warn!(error = %e, "claiming a job failed"),
                 }
                 tokio::select! {
@@ -473,6 +717,8 @@ pub async fn run_pool(
     let listener = tokio::spawn(listen_for_jobs(store.clone(), wake.clone()));
     // A dropped sender means nobody can ask any more: stop as if asked.
     let _ = shutdown.wait_for(|stop| *stop).await;
+    // Batches start no more jobs: their unstarted jobs go back to the queue at once.
+    draining.cancel();
     reaper.abort();
     listener.abort();
     // Workers claim no more; running jobs get the grace period to finish and report.

@@ -349,3 +349,59 @@ async fn metrics_show_queue_depth_durations_and_retries() {
     assert_eq!(line("orchesis_job_claim_seconds_count"), "3");
     server.stop().await;
 }
+
+/// PostgreSQL only: a completion that meets a transient database error (here a
+/// serialization failure, injected by a trigger on the first two result writes) is retried
+/// by the worker, so the job succeeds on its first attempt with one result write instead
+/// of waiting for its lease to expire and running again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_completion_survives_transient_database_errors() {
+    let Ok(url) = std::env::var(POSTGRES_URL_VAR) else {
+        eprintln!("{POSTGRES_URL_VAR} not set: completion retry test skipped");
+        return;
+    };
+    let db = ScratchDb::create(&url).await.unwrap();
+    let store = Store::connect(&db.url).await.unwrap();
+    store.migrate().await.unwrap();
+    // A sequence, unlike a table, is not rolled back with the failing statement.
+    db.execute(
+        "CREATE SEQUENCE injected_failures; \
+         CREATE FUNCTION fail_twice() RETURNS trigger LANGUAGE plpgsql AS $$ BEGIN \
+           IF nextval('injected_failures') <= 2 THEN \
+             RAISE EXCEPTION 'injected' USING ERRCODE = 'serialization_failure'; \
+           END IF; RETURN NEW; END $$; \
+         CREATE TRIGGER fail_twice BEFORE INSERT ON job_results \
+           FOR EACH ROW EXECUTE FUNCTION fail_twice();",
+    )
+    .await
+    .unwrap();
+    let job = store
+        .enqueue("t", NewJob::new(JobKind::Noop, json!({})))
+        .await
+        .unwrap();
+    let worker = Worker::new(
+        store.clone(),
+        "retrying".into(),
+        Duration::from_secs(10),
+        Arc::new(tokio::sync::Semaphore::new(1)),
+    );
+    let started = Instant::now();
+    assert_eq!(
+        worker.run_one().await.unwrap(),
+        RunOutcome::Done(Some(JobState::Succeeded))
+    );
+    // Two pauses (50 ms, then 100 ms) before the third try; far less than the lease.
+    let took = started.elapsed();
+    assert!(took >= Duration::from_millis(150), "{took:?}");
+    assert!(took < Duration::from_secs(5), "{took:?}");
+    let after = store.get_job(job.id).await.unwrap();
+    assert_eq!((after.state, after.attempts), (JobState::Succeeded, 1));
+    let meta = store
+        .job_result_meta(&job.result_key)
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((meta.job_id, meta.created_at), (job.id, meta.updated_at));
+    store.close().await;
+    db.drop_database().await.unwrap();
+}

@@ -771,14 +771,14 @@ impl Store {
         next: Option<(i64, usize)>,
     ) -> Result<Completed, StoreError> {
         let now = now_ms();
-        if self.backend() == Backend::Postgres {
-            if let Some(completed) = self
+        // On PostgreSQL `None` means a webhook is registered: its events need the
+        // transaction below.
+        if self.backend() == Backend::Postgres
+            && let Some(completed) = self
                 .complete_many_then_claim_postgres(owner, done, next, now)
                 .await?
-            {
-                return Ok(completed);
-            }
-            // A webhook is registered: its events need the transaction below.
+        {
+            return Ok(completed);
         }
         let (_turn, mut tx) = self.begin_queue_write().await?;
         let mut succeeded = Vec::with_capacity(done.len());

@@ -45,6 +45,15 @@ impl ScratchDb {
         })
     }
 
+    /// Runs `sql` (one or more statements) on the scratch database, outside any store: for
+    /// fixtures a test sets up on the server, such as a trigger that injects failures.
+    pub async fn execute(&self, sql: &str) -> Result<(), StoreError> {
+        let mut conn = AnyConnection::connect(&self.url).await?;
+        conn.execute(sql).await?;
+        conn.close().await?;
+        Ok(())
+    }
+
     /// Drops the database (closing other sessions on it first).
     pub async fn drop_database(self) -> Result<(), StoreError> {
         let mut conn = AnyConnection::connect(&self.admin_url).await?;
