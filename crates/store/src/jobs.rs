@@ -852,7 +852,9 @@ impl Store {
     /// the other was completing and wait for each other: the bench hit that deadlock. With
     /// `done` first, a statement that waits on a job's row holds no other job row yet. Two
     /// jobs of one batch may share a result key (a duplicate submission): `DISTINCT ON`
-    /// writes it once, as an upsert may touch a row only once per statement.
+    /// writes it once, as an upsert may touch a row only once per statement. Jobs are found
+    /// by `= ANY(ARRAY(…))` for the reason given at `claim_rows`: a join with the input
+    /// alone is planned as a hash join over the whole table.
     async fn complete_many_then_claim_postgres(
         &self,
         owner: &str,
@@ -867,7 +869,8 @@ impl Store {
         );
         let sql = format!(
             "WITH input AS (SELECT c.id, c.data FROM json_to_recordset($1::json) AS c(id TEXT, data TEXT)), \
-             found AS (SELECT j.id, j.result_key, j.kind, i.data FROM jobs j JOIN input i ON i.id = j.id), \
+             found AS (SELECT j.id, j.result_key, j.kind, i.data FROM jobs j JOIN input i ON i.id = j.id \
+             WHERE j.id = ANY(ARRAY(SELECT id FROM input))), \
              go AS (SELECT NOT EXISTS (SELECT 1 FROM webhooks) AS hookless, (SELECT COUNT(*) FROM found) AS n_found), \
              done AS (\
                 UPDATE jobs SET state = 'succeeded', lease_owner = NULL, lease_expires_ms = NULL, last_error = NULL, \
