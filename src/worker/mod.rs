@@ -54,9 +54,10 @@ pub struct BatchOutcome {
 }
 
 /// Most jobs a worker claims at once. Its batch starts at one job and doubles with every
-/// batch of short jobs; one long job brings it back to one. Eight short jobs per commit
-/// is what lifts the PostgreSQL queue past a WAL flush per job (a few ms on this disk).
-pub const CLAIM_BATCH_MAX: usize = 8;
+/// batch of short jobs; one long job brings it back to one. Sixteen short jobs per commit
+/// lift the PostgreSQL queue well past one WAL flush per job (3.7 ms on this disk); eight
+/// left it near the target on a loaded machine (see the README's figures).
+pub const CLAIM_BATCH_MAX: usize = 16;
 
 /// A job that runs longer than this is long: its batch reports the successes it holds and
 /// releases its unstarted jobs, and the worker claims one job at a time after it. Longer
@@ -242,6 +243,8 @@ impl Worker {
     /// A batch never makes a job wait behind a long one: once a job has run for
     /// [`LONG_JOB`], the successes held so far are reported and the unstarted jobs released
     /// to the queue (runnable at once, attempt not counted), so other workers can run them.
+    /// Nor does a success wait long for its report: one older than [`LONG_JOB`] is reported
+    /// before the next job starts, so a success is durable within two [`LONG_JOB`]s.
     /// When the pool drains for shutdown the unstarted jobs are released too; when the
     /// grace period ends the running job's lease is released as well.
     pub async fn run_batch(
@@ -287,6 +290,14 @@ impl Worker {
             if self.draining.is_cancelled() || self.abandon.is_cancelled() {
                 queue.push_front(job);
                 return Ok(());
+            }
+            // No success waits longer than a long job to be reported, however many short
+            // jobs the batch still holds.
+            if successes
+                .first()
+                .is_some_and(|s| s.at.elapsed() >= LONG_JOB)
+            {
+                self.report(successes, held, 0, out).await?;
             }
             let ctx = JobContext::default();
             {
@@ -354,7 +365,12 @@ impl Worker {
                     // Reported with the rest of the batch; its lease is renewed meanwhile.
                     lock(held).waiting.push(job.id);
                     let took = started.elapsed();
-                    successes.push(Success { job, value, took });
+                    successes.push(Success {
+                        job,
+                        value,
+                        took,
+                        at: Instant::now(),
+                    });
                     continue;
                 }
                 Ok(Err(JobError::Retryable(e))) => {
@@ -574,6 +590,8 @@ struct Success {
     job: Job,
     value: serde_json::Value,
     took: Duration,
+    /// When it ended.
+    at: Instant,
 }
 
 /// Aborts a task when dropped (the batch's heartbeat, whichever way the batch ends).
