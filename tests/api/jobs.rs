@@ -405,3 +405,82 @@ async fn a_completion_survives_transient_database_errors() {
     store.close().await;
     db.drop_database().await.unwrap();
 }
+
+/// A worker's local batch: short jobs are reported together and the next batch claimed is
+/// twice as large; a long job gives its unstarted batch-mates back to the queue (attempt not
+/// counted) and the worker claims one job after it; a draining worker starts nothing more.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batches_are_for_short_jobs_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store::testing::sqlite_store(dir.path()).await.unwrap();
+    let draining = tokio_util::sync::CancellationToken::new();
+    let worker = Worker::new(
+        store.clone(),
+        "batcher".into(),
+        Duration::from_secs(10),
+        Arc::new(tokio::sync::Semaphore::new(1)),
+    )
+    .with_draining(draining.clone());
+    let noop = |i: usize| NewJob {
+        inputs: vec![format!("short-{i}")],
+        ..NewJob::new(JobKind::Noop, json!({}))
+    };
+    store
+        .enqueue_many("t", &(0..20).map(noop).collect::<Vec<_>>())
+        .await
+        .unwrap();
+    let batch = worker.claim_many(3).await.unwrap();
+    assert_eq!(batch.len(), 3);
+    let out = worker.run_batch(batch, true).await.unwrap();
+    assert!(!out.long);
+    assert_eq!(out.done.len(), 3);
+    assert!(
+        out.done
+            .iter()
+            .all(|(_, o)| *o == RunOutcome::Done(Some(JobState::Succeeded)))
+    );
+    assert_eq!(out.next.len(), 6, "twice the batch");
+
+    // A long job first: its batch-mates go back to the queue while it runs.
+    let long = store
+        .enqueue(
+            "t",
+            NewJob {
+                priority: 5,
+                ..NewJob::new(JobKind::Noop, json!({"sleep_ms": 300}))
+            },
+        )
+        .await
+        .unwrap();
+    worker.release(&out.next).await;
+    let batch = worker.claim_many(4).await.unwrap();
+    assert_eq!(batch[0].id, long.id);
+    let mates: Vec<_> = batch[1..].iter().map(|j| j.id).collect();
+    let out = worker.run_batch(batch, true).await.unwrap();
+    assert!(out.long);
+    assert_eq!(
+        out.done,
+        vec![(long.id, RunOutcome::Done(Some(JobState::Succeeded)))]
+    );
+    for id in &mates {
+        let job = store.get_job(*id).await.unwrap();
+        assert!(
+            (job.state == JobState::Queued && job.attempts == 0)
+                || job.lease_owner.as_deref() == Some("batcher"),
+            "{job:?}"
+        );
+    }
+    assert_eq!(out.next.len(), 1, "one job at a time after a long one");
+
+    // Draining: the batch starts nothing and gives everything back.
+    let mut batch = out.next;
+    batch.extend(worker.claim_many(3).await.unwrap());
+    draining.cancel();
+    let out = worker.run_batch(batch, true).await.unwrap();
+    assert!(out.done.is_empty() && out.next.is_empty());
+    let (states, _) = store.job_counts().await.unwrap();
+    assert!(
+        !states.iter().any(|(s, _)| *s == JobState::Running),
+        "{states:?}"
+    );
+}
