@@ -4,13 +4,17 @@
 //! queue deterministically; [`run_pool`] loops it in N tasks with wake-ups, a reaper for
 //! expired leases and a bounded shutdown. CPU work never runs on an async thread: it goes to
 //! `spawn_blocking`, bounded by a semaphore. A panic fails the job, not the process.
+//! A pool's worker claims short jobs in local batches and reports a batch's successes with
+//! the claim of the next in one commit ([`Worker::run_batch`]); a job that runs long holds
+//! no other job back.
 //!
 //! Wake-ups: an idle worker waits on the store's [`Store::job_wake`] (notified in this
 //! process whenever a job becomes runnable), on PostgreSQL also fed by a `LISTEN` on its own
 //! connection (other processes' jobs), and polls as a fallback. Shutdown: workers stop
-//! claiming, running jobs get `shutdown_grace` to finish, and the leases of those that do
-//! not are released (back to `queued`, the attempt not counted) so another worker can run
-//! them at once. This module does not know what jobs compute; `execute` dispatches.
+//! claiming, batches release the jobs they have not started, running jobs get
+//! `shutdown_grace` to finish, and the leases of those that do not are released (back to
+//! `queued`, the attempt not counted) so another worker can run them at once. This module
+//! does not know what jobs compute; `execute` dispatches.
 
 mod import;
 mod noop;

@@ -75,12 +75,15 @@ impl StoreError {
         match e {
             sqlx::Error::Io(_) | sqlx::Error::PoolTimedOut | sqlx::Error::WorkerCrashed => true,
             sqlx::Error::Database(d) => {
+                // PostgreSQL's SQLSTATEs have five characters; SQLite's numeric codes
+                // (at most four digits, and some share those prefixes) are shorter.
                 self.is_busy()
                     || d.code().is_some_and(|c| {
-                        c.starts_with("08")
-                            || c.starts_with("40")
-                            || c.starts_with("53")
-                            || c.starts_with("57P")
+                        c.len() == 5
+                            && (c.starts_with("08")
+                                || c.starts_with("40")
+                                || c.starts_with("53")
+                                || c.starts_with("57P"))
                     })
             }
             _ => false,
