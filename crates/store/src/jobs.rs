@@ -1,8 +1,9 @@
 //! The durable job queue: jobs are rows, claimed under a lease renewed by heartbeat.
 //!
-//! A claim is one statement: on PostgreSQL `UPDATE … WHERE id = (SELECT … FOR UPDATE SKIP
-//! LOCKED LIMIT 1) RETURNING …`; on SQLite the same statement without the locking clause,
-//! inside `BEGIN IMMEDIATE` (SQLite has one writer, so the claim is exclusive). No
+//! A claim is one statement, of one job or of a worker's batch: on PostgreSQL `UPDATE …
+//! WHERE id = ANY(ARRAY(SELECT … LIMIT n FOR UPDATE SKIP LOCKED)) RETURNING …`; on SQLite
+//! `… WHERE id IN (SELECT … LIMIT n)` inside `BEGIN IMMEDIATE` (SQLite has one writer, so
+//! the claim is exclusive). Every claimed job has its own lease and counts an attempt. No
 //! transaction is held while a job computes. A job whose lease expires goes back to
 //! `queued` (its worker is presumed dead); after `max_attempts` it is `dead`, keeping its
 //! last error. Results are keyed by (kind, input hashes, parameters, algorithm version), so a
