@@ -349,3 +349,138 @@ async fn metrics_show_queue_depth_durations_and_retries() {
     assert_eq!(line("orchesis_job_claim_seconds_count"), "3");
     server.stop().await;
 }
+
+/// PostgreSQL only: a completion that meets a transient database error (here a
+/// serialization failure, injected by a trigger on the first two result writes) is retried
+/// by the worker, so the job succeeds on its first attempt with one result write instead
+/// of waiting for its lease to expire and running again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_completion_survives_transient_database_errors() {
+    let Ok(url) = std::env::var(POSTGRES_URL_VAR) else {
+        eprintln!("{POSTGRES_URL_VAR} not set: completion retry test skipped");
+        return;
+    };
+    let db = ScratchDb::create(&url).await.unwrap();
+    let store = Store::connect(&db.url).await.unwrap();
+    store.migrate().await.unwrap();
+    // A sequence, unlike a table, is not rolled back with the failing statement.
+    db.execute(
+        "CREATE SEQUENCE injected_failures; \
+         CREATE FUNCTION fail_twice() RETURNS trigger LANGUAGE plpgsql AS $$ BEGIN \
+           IF nextval('injected_failures') <= 2 THEN \
+             RAISE EXCEPTION 'injected' USING ERRCODE = 'serialization_failure'; \
+           END IF; RETURN NEW; END $$; \
+         CREATE TRIGGER fail_twice BEFORE INSERT ON job_results \
+           FOR EACH ROW EXECUTE FUNCTION fail_twice();",
+    )
+    .await
+    .unwrap();
+    let job = store
+        .enqueue("t", NewJob::new(JobKind::Noop, json!({})))
+        .await
+        .unwrap();
+    let worker = Worker::new(
+        store.clone(),
+        "retrying".into(),
+        Duration::from_secs(10),
+        Arc::new(tokio::sync::Semaphore::new(1)),
+    );
+    let started = Instant::now();
+    assert_eq!(
+        worker.run_one().await.unwrap(),
+        RunOutcome::Done(Some(JobState::Succeeded))
+    );
+    // Two pauses (50 ms, then 100 ms) before the third try; far less than the lease.
+    let took = started.elapsed();
+    assert!(took >= Duration::from_millis(150), "{took:?}");
+    assert!(took < Duration::from_secs(5), "{took:?}");
+    let after = store.get_job(job.id).await.unwrap();
+    assert_eq!((after.state, after.attempts), (JobState::Succeeded, 1));
+    let meta = store
+        .job_result_meta(&job.result_key)
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((meta.job_id, meta.created_at), (job.id, meta.updated_at));
+    store.close().await;
+    db.drop_database().await.unwrap();
+}
+
+/// A worker's local batch: short jobs are reported together and the next batch claimed is
+/// twice as large; a long job gives its unstarted batch-mates back to the queue (attempt not
+/// counted) and the worker claims one job after it; a draining worker starts nothing more.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batches_are_for_short_jobs_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = store::testing::sqlite_store(dir.path()).await.unwrap();
+    let draining = tokio_util::sync::CancellationToken::new();
+    let worker = Worker::new(
+        store.clone(),
+        "batcher".into(),
+        Duration::from_secs(10),
+        Arc::new(tokio::sync::Semaphore::new(1)),
+    )
+    .with_draining(draining.clone());
+    let noop = |i: usize| NewJob {
+        inputs: vec![format!("short-{i}")],
+        ..NewJob::new(JobKind::Noop, json!({}))
+    };
+    store
+        .enqueue_many("t", &(0..20).map(noop).collect::<Vec<_>>())
+        .await
+        .unwrap();
+    let batch = worker.claim_many(3).await.unwrap();
+    assert_eq!(batch.len(), 3);
+    let out = worker.run_batch(batch, true).await.unwrap();
+    assert!(!out.long);
+    assert_eq!(out.done.len(), 3);
+    assert!(
+        out.done
+            .iter()
+            .all(|(_, o)| *o == RunOutcome::Done(Some(JobState::Succeeded)))
+    );
+    assert_eq!(out.next.len(), 6, "twice the batch");
+
+    // A long job first: its batch-mates go back to the queue while it runs.
+    let long = store
+        .enqueue(
+            "t",
+            NewJob {
+                priority: 5,
+                ..NewJob::new(JobKind::Noop, json!({"sleep_ms": 300}))
+            },
+        )
+        .await
+        .unwrap();
+    worker.release(&out.next).await;
+    let batch = worker.claim_many(4).await.unwrap();
+    assert_eq!(batch[0].id, long.id);
+    let mates: Vec<_> = batch[1..].iter().map(|j| j.id).collect();
+    let out = worker.run_batch(batch, true).await.unwrap();
+    assert!(out.long);
+    assert_eq!(
+        out.done,
+        vec![(long.id, RunOutcome::Done(Some(JobState::Succeeded)))]
+    );
+    for id in &mates {
+        let job = store.get_job(*id).await.unwrap();
+        assert!(
+            (job.state == JobState::Queued && job.attempts == 0)
+                || job.lease_owner.as_deref() == Some("batcher"),
+            "{job:?}"
+        );
+    }
+    assert_eq!(out.next.len(), 1, "one job at a time after a long one");
+
+    // Draining: the batch starts nothing and gives everything back.
+    let mut batch = out.next;
+    batch.extend(worker.claim_many(3).await.unwrap());
+    draining.cancel();
+    let out = worker.run_batch(batch, true).await.unwrap();
+    assert!(out.done.is_empty() && out.next.is_empty());
+    let (states, _) = store.job_counts().await.unwrap();
+    assert!(
+        !states.iter().any(|(s, _)| *s == JobState::Running),
+        "{states:?}"
+    );
+}
