@@ -82,7 +82,7 @@ pub fn run(quick: bool) -> Vec<Record> {
     );
 
     // The same queries by DTW over everything, on a few of them (each takes seconds at full size).
-    let n_brute = if quick { 3 } else { 5 };
+    let n_brute = if quick { 3 } else { 4 };
     let mut i = 0;
     let brute = time_runs(n_brute - 1, || {
         let q = &queries[i % queries.len()].1;

@@ -62,6 +62,8 @@ pub const DEFAULT_TOP: usize = 20;
 /// Penalty of a non-diagonal DTW step. Uniform tempo changes are tried as speeds (see `verify`), so
 /// these steps only absorb uneven timing and cost like a neighbouring sign.
 const KAPPA: f32 = 0.2;
+/// Postings a query reads for its votes, beyond its two most selective n-grams.
+const POSTING_BUDGET: usize = 400_000;
 /// Width of a vote bucket in slots (half beats); buckets overlap by half.
 const BUCKET: i64 = 32;
 /// Beat length used to place millisecond durations before a document is known.
@@ -787,7 +789,7 @@ impl Index {
                 hits.extend(self.scan(&c, q, allow));
                 continue;
             }
-            let candidates = self.candidates(&grams, tol, (16 * top).max(256), allow);
+            let candidates = self.candidates(&grams, tol, (8 * top).max(128), allow);
             let qlen = c
                 .slots(NOMINAL_BEAT_MS, 1.0)
                 .iter()
@@ -840,8 +842,19 @@ impl Index {
         // 1 for an exact n-gram, less for one within the tolerance.
         let mut votes: FxHashMap<u64, f32> = FxHashMap::default();
         let mut mine: Vec<(u64, f32)> = Vec::new();
+        // 2-grams are looked up exactly when 3-grams exist: their lists are long, and expanded they
+        // would vote for nearly every document; 3-grams carry the tolerance.
+        let has_trigrams = grams.iter().any(|g| g.1.len() == 3);
+        // First the lookups: every expansion of every n-gram, its posting list and weight.
+        let mut lookups: Vec<(i64, Vec<(&[Posting], f32)>, usize)> =
+            Vec::with_capacity(grams.len());
         for (ch, toks, qslot) in grams {
             let support = is_support(*ch);
+            let tol = if has_trigrams && toks.len() == 2 {
+                0.0
+            } else {
+                tol
+            };
             // Each query sign's neighbours within the tolerance, with their costs.
             let options: Vec<Vec<(Tok, f32)>> = toks
                 .iter()
@@ -853,7 +866,8 @@ impl Index {
                         .collect()
                 })
                 .collect();
-            mine.clear();
+            let mut lists: Vec<(&[Posting], f32)> = Vec::new();
+            let mut total = 0usize;
             let mut pick = vec![0usize; toks.len()];
             let mut combo: Vec<Tok> = vec![EMPTY; toks.len()];
             loop {
@@ -867,19 +881,11 @@ impl Index {
                     && let Some(list) = self.postings.get(&gram_key(*ch, &combo))
                 {
                     // An exact n-gram counts most, a 3-gram twice a 2-gram; a neighbour match
-                    // counts less the further it is (a 2-gram within the tolerance matches
-                    // almost anywhere, so it must not outvote an exact one).
+                    // counts less the further it is.
                     let n = toks.len() as f32;
                     let weight = (n - 1.0) * (1.0 - 2.0 * cost / n).max(0.1);
-                    for p in list {
-                        let offset = i64::from(p.slot) - qslot;
-                        let b = offset.div_euclid(BUCKET / 2);
-                        // Two overlapping buckets of width BUCKET: b−1 and b.
-                        for bucket in [b - 1, b] {
-                            let key = (u64::from(p.doc) << 32) | ((bucket + (1 << 30)) as u64);
-                            mine.push((key, weight));
-                        }
-                    }
+                    lists.push((list.as_slice(), weight));
+                    total += list.len();
                 }
                 // Next combination.
                 let mut i = 0;
@@ -893,6 +899,29 @@ impl Index {
                 }
                 if i == pick.len() {
                     break;
+                }
+            }
+            lookups.push((*qslot, lists, total));
+        }
+        // The most selective n-grams first, and no more postings than the budget once two n-grams
+        // have voted: a common n-gram (an upright torso, arms hanging) says little and costs most.
+        lookups.sort_by_key(|l| l.2);
+        let mut spent = 0usize;
+        for (used, (qslot, lists, total)) in lookups.into_iter().enumerate() {
+            if used >= 2 && spent + total > POSTING_BUDGET {
+                break;
+            }
+            spent += total;
+            mine.clear();
+            for (list, weight) in lists {
+                for p in list {
+                    let offset = i64::from(p.slot) - qslot;
+                    let b = offset.div_euclid(BUCKET / 2);
+                    // Two overlapping buckets of width BUCKET: b−1 and b.
+                    for bucket in [b - 1, b] {
+                        let key = (u64::from(p.doc) << 32) | ((bucket + (1 << 30)) as u64);
+                        mine.push((key, weight));
+                    }
                 }
             }
             // One vote per query n-gram and candidate: its best weight.
@@ -956,9 +985,9 @@ fn finish(mut hits: Vec<Hit>, top: usize) -> Vec<Hit> {
 /// ends, nearest to 1 first.
 fn speeds(q: &Query) -> Vec<f64> {
     let (lo, hi) = q.tempo.map_or((0.5, 2.0), |t| (t.min, t.max));
-    // A quarter octave apart, ×0.25…×4 (the query language's limits).
-    let mut v: Vec<f64> = (-8..=8)
-        .map(|k| 2f64.powf(f64::from(k) / 4.0))
+    // Half an octave apart, ×0.25…×4 (the query language's limits); the DTW steps absorb the rest.
+    let mut v: Vec<f64> = (-4..=4)
+        .map(|k| 2f64.powf(f64::from(k) / 2.0))
         .filter(|&x| x >= lo - 1e-9 && x <= hi + 1e-9)
         .chain([lo, hi])
         .collect();
