@@ -474,6 +474,10 @@ fn gram_key(ch: usize, toks: &[Tok]) -> u32 {
     k
 }
 
+/// One query n-gram's lookups: its query slot, the posting lists of its expansions with their vote
+/// weights, and their total length.
+type Lookup<'a> = (i64, Vec<(&'a [Posting], f32)>, usize);
+
 #[derive(Debug, Clone, Copy)]
 struct Posting {
     doc: u32,
@@ -846,8 +850,7 @@ impl Index {
         // would vote for nearly every document; 3-grams carry the tolerance.
         let has_trigrams = grams.iter().any(|g| g.1.len() == 3);
         // First the lookups: every expansion of every n-gram, its posting list and weight.
-        let mut lookups: Vec<(i64, Vec<(&[Posting], f32)>, usize)> =
-            Vec::with_capacity(grams.len());
+        let mut lookups: Vec<Lookup<'_>> = Vec::with_capacity(grams.len());
         for (ch, toks, qslot) in grams {
             let support = is_support(*ch);
             let tol = if has_trigrams && toks.len() == 2 {
