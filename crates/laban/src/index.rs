@@ -63,7 +63,7 @@ pub const DEFAULT_TOP: usize = 20;
 /// these steps only absorb uneven timing and cost like a neighbouring sign.
 const KAPPA: f32 = 0.2;
 /// Postings a query reads for its votes, beyond its two most selective n-grams.
-const POSTING_BUDGET: usize = 400_000;
+const POSTING_BUDGET: usize = 150_000;
 /// Width of a vote bucket in slots (half beats); buckets overlap by half.
 const BUCKET: i64 = 32;
 /// Beat length used to place millisecond durations before a document is known.
@@ -793,7 +793,7 @@ impl Index {
                 hits.extend(self.scan(&c, q, allow));
                 continue;
             }
-            let candidates = self.candidates(&grams, tol, (8 * top).max(128), allow);
+            let candidates = self.candidates(&grams, tol, (6 * top).max(64), allow);
             let qlen = c
                 .slots(NOMINAL_BEAT_MS, 1.0)
                 .iter()
