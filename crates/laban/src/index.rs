@@ -806,7 +806,11 @@ impl Index {
                 let hi = bucket * BUCKET / 2 + BUCKET + 3 * qlen + BUCKET;
                 let lo = lo.clamp(0, d.tokens.slots as i64) as usize;
                 let hi = hi.clamp(0, d.tokens.slots as i64) as usize;
-                if let Some(h) = verify(d, &c, q, lo, hi) {
+                // This candidate's own match: one that starts near its offset (another
+                // occurrence in the same window is another candidate's).
+                let s0 = (bucket * BUCKET / 2 - qlen).max(0) as usize;
+                let s1 = (bucket * BUCKET / 2 + BUCKET + qlen).max(0) as usize;
+                if let Some(h) = verify(d, &c, q, lo, hi, Some((s0, s1))) {
                     hits.push(h);
                 }
             }
@@ -829,7 +833,7 @@ impl Index {
         self.docs
             .iter()
             .filter(|d| d.alive && allow.is_none_or(|f| f(d.key)))
-            .filter_map(|d| verify(d, c, q, 0, d.tokens.slots))
+            .filter_map(|d| verify(d, c, q, 0, d.tokens.slots, None))
             .collect()
     }
 
@@ -1002,10 +1006,17 @@ fn speeds(q: &Query) -> Vec<f64> {
 /// Subsequence DTW of the compiled query against slots `lo..hi` of a document, at every playback
 /// speed the query allows (so a phrase played uniformly faster or slower costs nothing, and only
 /// uneven timing pays the non-diagonal steps): the best window.
-fn verify(d: &Doc, c: &Compiled, q: &Query, lo: usize, hi: usize) -> Option<Hit> {
+fn verify(
+    d: &Doc,
+    c: &Compiled,
+    q: &Query,
+    lo: usize,
+    hi: usize,
+    starts: Option<(usize, usize)>,
+) -> Option<Hit> {
     let mut best: Option<(f64, usize, usize, f64)> = None;
     for speed in speeds(q) {
-        if let Some((sim, a, b)) = dtw(d, c, speed, lo, hi)
+        if let Some((sim, a, b)) = dtw(d, c, speed, lo, hi, starts)
             && best.is_none_or(|x| sim > x.0 + 1e-9)
         {
             best = Some((sim, a, b, speed));
@@ -1030,8 +1041,16 @@ fn verify(d: &Doc, c: &Compiled, q: &Query, lo: usize, hi: usize) -> Option<Hit>
     Some(hit(d, c, similarity, lo + a, lo + b, speed))
 }
 
-/// One DTW pass at one speed: (similarity, window start, window end) relative to `lo`.
-fn dtw(d: &Doc, c: &Compiled, speed: f64, lo: usize, hi: usize) -> Option<(f64, usize, usize)> {
+/// One DTW pass at one speed: (similarity, window start, window end) relative to `lo`, the start
+/// within `starts` (absolute slots) when given.
+fn dtw(
+    d: &Doc,
+    c: &Compiled,
+    speed: f64,
+    lo: usize,
+    hi: usize,
+    starts: Option<(usize, usize)>,
+) -> Option<(f64, usize, usize)> {
     let tracks = c.slots(d.tokens.beat_ms, speed);
     let len = tracks.iter().map(Vec::len).max().unwrap_or(0);
     let w = hi.saturating_sub(lo);
@@ -1103,8 +1122,10 @@ fn dtw(d: &Doc, c: &Compiled, speed: f64, lo: usize, hi: usize) -> Option<(f64, 
     let mut best: Option<(f32, usize, usize)> = None;
     for t in 1..=w {
         let v = dist[len * stride + t];
-        if v.is_finite() && best.is_none_or(|b| v < b.0) {
-            best = Some((v, start[len * stride + t] as usize, t));
+        let a = start[len * stride + t] as usize;
+        let placed = starts.is_none_or(|(s0, s1)| (s0..s1).contains(&(lo + a)));
+        if v.is_finite() && placed && best.is_none_or(|b| v < b.0) {
+            best = Some((v, a, t));
         }
     }
     let (v, a, b) = best?;
@@ -1370,6 +1391,21 @@ mod tests {
                 .iter()
                 .all(|h| h.key != 1002 || h.similarity < 0.8)
         );
+        // Two occurrences in one document are two hits.
+        let mut twice = noise(95, 6);
+        twice.extend(phrase);
+        twice.extend(noise(94, 12));
+        twice.extend(phrase);
+        twice.extend(noise(93, 6));
+        index.insert(1003, Tokens::from_score(&score(&twice, 1.0)));
+        let both: Vec<f64> = index
+            .search(&q, None)
+            .iter()
+            .filter(|h| h.key == 1003 && h.similarity == 1.0)
+            .map(|h| h.start_beat)
+            .collect();
+        assert_eq!(both, vec![6.0, 22.0]);
+        index.remove(1003);
         // Filters exclude, replacing removes.
         let only_1002 = |k: u128| k == 1002;
         assert!(
