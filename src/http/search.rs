@@ -18,7 +18,7 @@ use super::extract::{ApiQuery, json_bytes};
 use crate::search::SearchError;
 use crate::state::AppState;
 
-#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SearchParams {
     /// The query text, e.g. `right_arm: forward high 1, right middle 1 @mirror`.
@@ -26,19 +26,18 @@ pub struct SearchParams {
 }
 
 /// One hit.
-#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Serialize)]
 pub struct SearchHit {
     pub motion_id: Uuid,
     pub take_id: Uuid,
     /// The motion's name (the file it was imported from).
     pub motion_name: String,
     #[serde(flatten)]
-    #[schema(value_type = Object)]
     pub hit: laban::Hit,
 }
 
 /// The answer to a search.
-#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Serialize)]
 pub struct SearchResponse {
     /// The query in canonical text form (every level and duration written out).
     pub query: String,

@@ -338,11 +338,6 @@ impl Tokens {
         }
     }
 
-    /// The stream of one part (`Part::Support` is the merged support column).
-    pub fn stream(&self, part: Part) -> &[u8] {
-        &self.streams[channel_of(part)]
-    }
-
     /// Run-length encoded bytes: version, beat length (f64), slot count, then per channel its runs
     /// as (token, length) with LEB128 lengths.
     pub fn encode(&self) -> Vec<u8> {
@@ -702,11 +697,6 @@ impl Index {
     /// Whether no document is live.
     pub fn is_empty(&self) -> bool {
         self.by_key.is_empty()
-    }
-
-    /// Whether `key` is indexed.
-    pub fn contains(&self, key: u128) -> bool {
-        self.by_key.contains_key(&key)
     }
 
     /// Adds a document, replacing the one with the same key.
