@@ -1,0 +1,1 @@
+//! The parametric body: T-pose mesh, skinning and capsule proxy (being built).
