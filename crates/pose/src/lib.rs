@@ -6,6 +6,7 @@
 //! metres; the body faces −Y in its rest pose, so its left is +X.
 
 pub mod body;
+pub mod phrases;
 pub mod skeleton;
 
 pub use skeleton::{Proportions, body_skeleton};
