@@ -12,7 +12,7 @@ use openh264::formats::YUVSource;
 use crate::error::{MediaError, Result, corrupt};
 use crate::fps::Fps;
 use crate::nal::{length_prefixed_to_annex_b, push_annex_b};
-use crate::tables::{VideoTrack, video_track};
+use crate::tables::{VideoTrack, is_h264, sniff_video_codec, unsupported, video_track};
 
 /// A `moov` larger than this is refused rather than read into memory; an hour at 60 fps
 /// needs under 2 MiB of sample tables.
@@ -68,7 +68,19 @@ impl<R: Read + Seek> Mp4H264Reader<R> {
     /// not a complete MP4 gives [`MediaError::Corrupt`].
     pub fn new(mut input: R) -> Result<Self> {
         let stream_len = input.seek(SeekFrom::End(0))?;
-        let moov = read_moov(&mut input, stream_len)?;
+        let (moov_at, moov_bytes) = read_moov(&mut input, stream_len)?;
+        let moov = match Moov::decode(&mut moov_bytes.as_slice()) {
+            Ok(moov) => moov,
+            // A sample entry the box library cannot parse (a camera's hvc1 with an odd hvcC,
+            // or a QuickTime codec it has never heard of) must still be reported as that
+            // codec, so the caller knows to reach for ffmpeg rather than a backup copy.
+            Err(e) => match sniff_video_codec(&moov_bytes) {
+                Some(fourcc) if !is_h264(&fourcc) => {
+                    return Err(unsupported(&String::from_utf8_lossy(&fourcc)));
+                }
+                _ => return Err(corrupt(format!("moov at offset {moov_at}: {e}"))),
+            },
+        };
         let track = video_track(&moov, stream_len)?;
 
         if track.duration_ticks == 0 {
@@ -261,8 +273,9 @@ fn to_rgb(yuv: &DecodedYUV<'_>, width: u32, height: u32, sample: usize) -> Resul
     Ok(rgb)
 }
 
-/// Walks the top-level boxes of the stream and decodes the `moov`.
-fn read_moov<R: Read + Seek>(input: &mut R, stream_len: u64) -> Result<Moov> {
+/// Walks the top-level boxes of the stream and returns the `moov` box (header included) and
+/// its offset.
+fn read_moov<R: Read + Seek>(input: &mut R, stream_len: u64) -> Result<(u64, Vec<u8>)> {
     let mut pos = 0u64;
     while pos < stream_len {
         let left = stream_len - pos;
@@ -309,8 +322,7 @@ fn read_moov<R: Read + Seek>(input: &mut R, stream_len: u64) -> Result<Moov> {
             input.seek(SeekFrom::Start(pos))?;
             let mut bytes = vec![0u8; size as usize];
             input.read_exact(&mut bytes)?;
-            return Moov::decode(&mut bytes.as_slice())
-                .map_err(|e| corrupt(format!("moov at offset {pos}: {e}")));
+            return Ok((pos, bytes));
         }
         pos += size;
     }

@@ -227,6 +227,64 @@ pub(crate) struct VideoTrack {
 const FFMPEG_HINT: &str = "only H.264 (avc1/avc3) is decoded here; transcode with ffmpeg, \
      e.g. `ffmpeg -i in.mp4 -c:v libx264 -crf 16 -pix_fmt yuv420p out.mp4`";
 
+/// The error for a video track in codec `fourcc`.
+pub(crate) fn unsupported(fourcc: &str) -> MediaError {
+    MediaError::UnsupportedCodec {
+        codec: fourcc.to_string(),
+        hint: FFMPEG_HINT.to_string(),
+    }
+}
+
+/// Whether a sample entry fourcc is one of H.264's.
+pub(crate) fn is_h264(fourcc: &[u8; 4]) -> bool {
+    matches!(fourcc, b"avc1" | b"avc3")
+}
+
+/// The fourcc of the first video track's first sample entry, found by walking box headers
+/// alone (`moov` box bytes, header included). Used when the full parse fails, so that a
+/// foreign codec is named even if its configuration box is unreadable.
+pub(crate) fn sniff_video_codec(moov: &[u8]) -> Option<[u8; 4]> {
+    let (_, moov_body) = boxes(moov).next()?;
+    boxes(moov_body)
+        .filter(|(kind, _)| kind == b"trak")
+        .find_map(|(_, trak)| {
+            let mdia = child(trak, b"mdia")?;
+            // hdlr: version/flags (4), pre_defined (4), handler_type (4).
+            let handler = child(mdia, b"hdlr")?.get(8..12)?;
+            if handler != b"vide" {
+                return None;
+            }
+            let stsd = child(child(child(mdia, b"minf")?, b"stbl")?, b"stsd")?;
+            // stsd: version/flags (4), entry_count (4), then the first entry's size and type.
+            stsd.get(12..16)?.try_into().ok()
+        })
+}
+
+/// The body of the first child box of kind `kind`.
+fn child<'a>(body: &'a [u8], kind: &[u8; 4]) -> Option<&'a [u8]> {
+    boxes(body).find(|(k, _)| k == kind).map(|(_, b)| b)
+}
+
+/// Iterates `(kind, body)` over consecutive boxes in `bytes`, stopping at the first
+/// malformed header.
+fn boxes(mut bytes: &[u8]) -> impl Iterator<Item = ([u8; 4], &[u8])> {
+    std::iter::from_fn(move || {
+        let size32 = u32::from_be_bytes(bytes.get(0..4)?.try_into().ok()?);
+        let kind: [u8; 4] = bytes.get(4..8)?.try_into().ok()?;
+        let (size, header) = match size32 {
+            0 => (bytes.len(), 8),
+            1 => (
+                usize::try_from(u64::from_be_bytes(bytes.get(8..16)?.try_into().ok()?)).ok()?,
+                16,
+            ),
+            n => (n as usize, 8),
+        };
+        let body = bytes.get(header..size)?;
+        bytes = &bytes[size..];
+        Some((kind, body))
+    })
+}
+
 /// The four-character code of a sample entry.
 fn codec_fourcc(codec: &Codec) -> String {
     if let Codec::Unknown(kind, _) = codec {
@@ -257,12 +315,7 @@ pub(crate) fn video_track(moov: &Moov, stream_len: u64) -> Result<VideoTrack> {
     let (visual, avcc) = match codec {
         Codec::Avc1(avc1) => (&avc1.visual, &avc1.avcc),
         Codec::Avc3(avc3) => (&avc3.visual, &avc3.avcc),
-        other => {
-            return Err(MediaError::UnsupportedCodec {
-                codec: codec_fourcc(other),
-                hint: FFMPEG_HINT.to_string(),
-            });
-        }
+        other => return Err(unsupported(&codec_fourcc(other))),
     };
     let length_size = usize::from(avcc.length_size);
     if !matches!(length_size, 1 | 2 | 4) {
