@@ -172,7 +172,11 @@ impl<W: Write + Seek> Mp4H264Writer<W> {
         let yuv = YUVBuffer::from_rgb8_source(RgbSliceU8::new(rgb, (w, h)));
 
         let index = self.samples.len();
-        let millis = (index as u64 * 1000 * self.fps.den()) / self.fps.num();
+        // u128: index × 1000 × den can pass 2^64 for long takes at fractional rates.
+        let millis = u64::try_from(
+            (index as u128 * 1000 * u128::from(self.fps.den())) / u128::from(self.fps.num()),
+        )
+        .unwrap_or(u64::MAX);
         let bitstream = self
             .encoder
             .encode_at(&yuv, openh264::Timestamp::from_millis(millis))
