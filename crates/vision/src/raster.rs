@@ -236,12 +236,16 @@ pub struct Render {
     pub mask: Mask,
 }
 
-/// A projected vertex: snapped pixel coordinates (1/256 px) and camera z (metres).
+/// A projected vertex: snapped pixel coordinates (1/256 px) for coverage, and the unsnapped pixel
+/// coordinates and camera z (metres) for interpolation, which would otherwise inherit the snapping
+/// error amplified by the depth slope at grazing angles.
 #[derive(Debug, Clone, Copy)]
 struct Vert {
     x: i32,
     y: i32,
     z: f32,
+    u: f64,
+    v: f64,
 }
 
 impl Vert {
@@ -303,6 +307,8 @@ impl Projector {
             x: INVALID,
             y: INVALID,
             z: f32::INFINITY,
+            u: f64::NAN,
+            v: f64::NAN,
         };
         // NaN z fails this comparison too, which is what we want.
         if z.partial_cmp(&NEAR_M) != Some(std::cmp::Ordering::Greater) {
@@ -318,6 +324,8 @@ impl Projector {
             x: (u.clamp(-CLAMP_PX, CLAMP_PX) * SUB).round() as i32,
             y: (v.clamp(-CLAMP_PX, CLAMP_PX) * SUB).round() as i32,
             z: z as f32,
+            u,
+            v,
         }
     }
 }
@@ -346,13 +354,12 @@ fn owns_edge(dx: i64, dy: i64) -> bool {
     dy > 0 || (dy == 0 && dx < 0)
 }
 
-/// One rasterised triangle fragment: the pixel's index, and the (biased) edge functions opposite
-/// each vertex in the caller's order, with their sum `area` (twice the pixel-space area, snapped
-/// units²), so `w[i] / area` are the screen-space barycentrics.
+/// One covered pixel: its column, row and row-major index.
+#[derive(Debug, Clone, Copy)]
 struct Fragment {
+    x: i64,
+    y: i64,
     index: usize,
-    w: [i64; 3],
-    area: i64,
 }
 
 /// Calls `emit` for every pixel centre covered by the triangle `a b c` (snapped coordinates) under
@@ -374,12 +381,10 @@ fn raster_triangle(
     if signed == 0 {
         return 0;
     }
-    let flipped = signed < 0;
-    if flipped {
+    if signed < 0 {
         std::mem::swap(&mut bx, &mut cx);
         std::mem::swap(&mut by, &mut cy);
     }
-    let area = signed.abs();
     // Pixel centres are at multiples of SUB; the bounding box covers those inside the hull.
     let x0 = ((ax.min(bx).min(cx) + (1 << SUB_BITS) - 1) >> SUB_BITS).max(0);
     let x1 = (ax.max(bx).max(cx) >> SUB_BITS).min(width - 1);
@@ -406,15 +411,10 @@ fn raster_triangle(
         let base = (y * width) as usize;
         for x in x0..=x1 {
             if (e[0] | e[1] | e[2]) >= 0 {
-                let w = if flipped {
-                    [e[0], e[2], e[1]]
-                } else {
-                    [e[0], e[1], e[2]]
-                };
                 emit(Fragment {
+                    x,
+                    y,
                     index: base + x as usize,
-                    w,
-                    area,
                 });
             }
             e[0] += step_x[0];
@@ -428,14 +428,16 @@ fn raster_triangle(
     signed
 }
 
-/// Rasterises every face whose vertices all projected, calling `emit(face, fragment)` per covered
-/// pixel, checking indices on the way.
-fn raster_mesh(
+/// Rasterises every face whose vertices all projected, checking indices on the way: `setup(face,
+/// a, b, c)` once per triangle (`None` skips it), then `emit(face, &setup, fragment)` per covered
+/// pixel.
+fn raster_mesh<S>(
     verts: &[Vert],
     faces: &[[usize; 3]],
     width: u32,
     height: u32,
-    mut emit: impl FnMut(usize, Fragment),
+    mut setup: impl FnMut(usize, &Vert, &Vert, &Vert) -> Option<S>,
+    mut emit: impl FnMut(usize, &S, Fragment),
 ) -> Result<(), VisionError> {
     let (w, h) = (i64::from(width), i64::from(height));
     for (fi, f) in faces.iter().enumerate() {
@@ -451,7 +453,10 @@ fn raster_mesh(
         if !(a.valid() && b.valid() && c.valid()) {
             continue;
         }
-        raster_triangle(a, b, c, w, h, |frag| emit(fi, frag));
+        let Some(state) = setup(fi, &a, &b, &c) else {
+            continue;
+        };
+        raster_triangle(a, b, c, w, h, |frag| emit(fi, &state, frag));
     }
     Ok(())
 }
@@ -467,9 +472,14 @@ pub fn silhouette_into(
     out.reset(cam.width, cam.height);
     let data = &mut out.data;
     with_projected(cam, vertices, |verts| {
-        raster_mesh(verts, faces, cam.width, cam.height, |_, frag| {
-            data[frag.index] = 1;
-        })
+        raster_mesh(
+            verts,
+            faces,
+            cam.width,
+            cam.height,
+            |_, _, _, _| Some(()),
+            |_, _, frag| data[frag.index] = 1,
+        )
     })
 }
 
@@ -519,14 +529,52 @@ pub fn coverage_counts(
     Ok((front, back))
 }
 
-/// Perspective-correct camera z at a fragment: `1/z` is affine in screen space for a pinhole.
-#[inline]
-fn fragment_depth(frag: &Fragment, z: [f32; 3]) -> f32 {
-    let inv_area = 1.0 / frag.area as f64;
-    let inv_z: f64 = (0..3)
-        .map(|k| frag.w[k].max(0) as f64 * inv_area / f64::from(z[k]))
-        .sum();
-    (1.0 / inv_z) as f32
+/// A triangle's perspective-correct vertex weights as affine functions of the pixel position: for
+/// a pinhole, `λₖ/zₖ` (screen barycentric over depth) is affine in screen space, its sum is `1/z`,
+/// and `λₖ/zₖ` normalised by the sum interpolates attributes correctly in 3D.
+struct Planes {
+    origin: (f64, f64),
+    /// Per vertex: value at `origin`, slope in u, slope in v.
+    l: [[f64; 3]; 3],
+}
+
+impl Planes {
+    fn new(a: &Vert, b: &Vert, c: &Vert) -> Option<Planes> {
+        let (mut p, mut q, mut r) = ((a.u, a.v), (b.u, b.v), (c.u, c.v));
+        let det = |p: (f64, f64), q: (f64, f64), r: (f64, f64)| {
+            (q.0 - p.0) * (r.1 - p.1) - (q.1 - p.1) * (r.0 - p.0)
+        };
+        let mut d = det(p, q, r);
+        // The snapped triangle has area (else it would not be drawn); if the unsnapped one is too
+        // thin to invert, interpolate over the snapped one instead.
+        if d.abs() <= 1e-12 || !d.is_finite() {
+            (p, q, r) = (a.px(), b.px(), c.px());
+            d = det(p, q, r);
+            if d == 0.0 {
+                return None;
+            }
+        }
+        let z = [a.z, b.z, c.z].map(|z| 1.0 / f64::from(z));
+        let mut l = [[0.0; 3]; 3];
+        for (k, plane) in l.iter_mut().enumerate() {
+            let val = |i: usize| if i == k { z[k] } else { 0.0 };
+            let (d1, d2) = (val(1) - val(0), val(2) - val(0));
+            *plane = [
+                val(0),
+                (d1 * (r.1 - p.1) - d2 * (q.1 - p.1)) / d,
+                (d2 * (q.0 - p.0) - d1 * (r.0 - p.0)) / d,
+            ];
+        }
+        Some(Planes { origin: p, l })
+    }
+
+    /// `λₖ/zₖ` at the centre of pixel `(x, y)`, clamped at 0 for centres just outside the
+    /// unsnapped triangle.
+    #[inline]
+    fn weights(&self, frag: &Fragment) -> [f64; 3] {
+        let (du, dv) = (frag.x as f64 - self.origin.0, frag.y as f64 - self.origin.1);
+        self.l.map(|[c, a, b]| (c + a * du + b * dv).max(0.0))
+    }
 }
 
 /// Z-buffers a mesh into `out` (resized and cleared first): the camera z (metres) of the nearest
@@ -540,14 +588,21 @@ pub fn depth_into(
     out.reset(cam.width, cam.height);
     let data = &mut out.data;
     with_projected(cam, vertices, |verts| {
-        raster_mesh(verts, faces, cam.width, cam.height, |fi, frag| {
-            let f = faces[fi];
-            let z = fragment_depth(&frag, [verts[f[0]].z, verts[f[1]].z, verts[f[2]].z]);
-            let d = &mut data[frag.index];
-            if z < *d {
-                *d = z;
-            }
-        })
+        raster_mesh(
+            verts,
+            faces,
+            cam.width,
+            cam.height,
+            |_, a, b, c| Planes::new(a, b, c),
+            |_, planes, frag| {
+                let [l0, l1, l2] = planes.weights(&frag);
+                let z = (1.0 / (l0 + l1 + l2)) as f32;
+                let d = &mut data[frag.index];
+                if z < *d {
+                    *d = z;
+                }
+            },
+        )
     })
 }
 
@@ -703,38 +758,40 @@ pub fn shade(
     };
     let ambient = f64::from(ambient.clamp(0.0, 1.0));
     with_projected(cam, vertices, |verts| {
-        raster_mesh(verts, faces, w, h, |fi, frag| {
-            let f = faces[fi];
-            let z = [verts[f[0]].z, verts[f[1]].z, verts[f[2]].z];
-            let d = fragment_depth(&frag, z);
-            if d >= render.depth.data[frag.index] {
-                return;
-            }
-            render.depth.data[frag.index] = d;
-            render.mask.data[frag.index] = 1;
-            // Perspective-correct weights: screen barycentrics over z, normalised.
-            let mut lam = [0.0f64; 3];
-            for k in 0..3 {
-                lam[k] = frag.w[k].max(0) as f64 / f64::from(z[k]);
-            }
-            let sum: f64 = lam.iter().sum();
-            let mut n = Vector3::zeros();
-            let mut rgb = [0.0f64; 3];
-            for k in 0..3 {
-                let l = lam[k] / sum;
-                n += normals[f[k]] * l;
-                for (ch, value) in rgb.iter_mut().enumerate() {
-                    *value += l * f64::from(vertex_rgb[f[k]][ch]);
+        raster_mesh(
+            verts,
+            faces,
+            w,
+            h,
+            |_, a, b, c| Planes::new(a, b, c),
+            |fi, planes, frag| {
+                let f = faces[fi];
+                let lam = planes.weights(&frag);
+                let sum: f64 = lam.iter().sum();
+                let d = (1.0 / sum) as f32;
+                if d >= render.depth.data[frag.index] {
+                    return;
                 }
-            }
-            let n = n.try_normalize(1e-300).unwrap_or_else(Vector3::zeros);
-            let n = if front[fi] { n } else { -n };
-            let intensity = ambient + (1.0 - ambient) * n.dot(&light).max(0.0);
-            let i3 = 3 * frag.index;
-            for (byte, value) in render.colour.data[i3..i3 + 3].iter_mut().zip(rgb) {
-                *byte = (255.0 * (value * intensity).clamp(0.0, 1.0)).round() as u8;
-            }
-        })
+                render.depth.data[frag.index] = d;
+                render.mask.data[frag.index] = 1;
+                let mut n = Vector3::zeros();
+                let mut rgb = [0.0f64; 3];
+                for k in 0..3 {
+                    let l = lam[k] / sum;
+                    n += normals[f[k]] * l;
+                    for (ch, value) in rgb.iter_mut().enumerate() {
+                        *value += l * f64::from(vertex_rgb[f[k]][ch]);
+                    }
+                }
+                let n = n.try_normalize(1e-300).unwrap_or_else(Vector3::zeros);
+                let n = if front[fi] { n } else { -n };
+                let intensity = ambient + (1.0 - ambient) * n.dot(&light).max(0.0);
+                let i3 = 3 * frag.index;
+                for (byte, value) in render.colour.data[i3..i3 + 3].iter_mut().zip(rgb) {
+                    *byte = (255.0 * (value * intensity).clamp(0.0, 1.0)).round() as u8;
+                }
+            },
+        )
     })?;
     Ok(render)
 }
@@ -965,3 +1022,7 @@ pub fn render_views_into<T: Send>(
         .zip(outputs.par_iter_mut())
         .try_for_each(|(cam, out)| f(cam, out))
 }
+
+#[cfg(test)]
+#[path = "raster_tests.rs"]
+mod tests;
