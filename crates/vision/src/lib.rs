@@ -15,8 +15,9 @@ use nalgebra::Point3;
 
 pub use camera::{BrownConrady, Camera, NEAR_M};
 pub use raster::{
-    DepthMap, Mask, RayTable, Render, RgbImage, capsule_silhouette_into, contour, depth,
-    render_views, render_views_into, shade, silhouette, silhouette_into,
+    DepthMap, Mask, RayTable, Render, RgbImage, capsule_silhouette_into, closed_silhouette_into,
+    contour, depth, depth_into, render_views, render_views_into, shade, silhouette,
+    silhouette_into,
 };
 pub use rig::ring;
 

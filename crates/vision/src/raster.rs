@@ -428,6 +428,76 @@ fn raster_triangle(
     signed
 }
 
+/// Sets to 1 every pixel of `data` (row-major, `width` wide) whose centre [`raster_triangle`] would
+/// emit. The silhouette's hot loop: the store is unconditional (`|=` of the coverage bit), because
+/// at body resolution most triangles span a few pixels and a branch per pixel mispredicts half the
+/// time, which measured slower than writing every pixel of the bounding box.
+#[inline(always)]
+fn fill_triangle(
+    a: Vert,
+    b: Vert,
+    c: Vert,
+    width: i64,
+    height: i64,
+    cull_counter_clockwise: bool,
+    data: &mut [u8],
+) {
+    let (ax, ay) = (i64::from(a.x), i64::from(a.y));
+    let (mut bx, mut by) = (i64::from(b.x), i64::from(b.y));
+    let (mut cx, mut cy) = (i64::from(c.x), i64::from(c.y));
+    let signed = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
+    if signed == 0 || (cull_counter_clockwise && signed > 0) {
+        return;
+    }
+    if signed < 0 {
+        std::mem::swap(&mut bx, &mut cx);
+        std::mem::swap(&mut by, &mut cy);
+    }
+    // Pixel centres are at multiples of SUB; the bounding box covers those inside the hull.
+    let x0 = ((ax.min(bx).min(cx) + (1 << SUB_BITS) - 1) >> SUB_BITS).max(0);
+    let x1 = (ax.max(bx).max(cx) >> SUB_BITS).min(width - 1);
+    let y0 = ((ay.min(by).min(cy) + (1 << SUB_BITS) - 1) >> SUB_BITS).max(0);
+    let y1 = (ay.max(by).max(cy) >> SUB_BITS).min(height - 1);
+    if x0 > x1 || y0 > y1 {
+        return;
+    }
+    let (px0, py0) = (x0 << SUB_BITS, y0 << SUB_BITS);
+    // Edge k is opposite vertex k: (b→c), (c→a), (a→b).
+    let edges = [(bx, by, cx, cy), (cx, cy, ax, ay), (ax, ay, bx, by)];
+    let mut row = [0i64; 3];
+    let mut step_x = [0i64; 3];
+    let mut step_y = [0i64; 3];
+    for (k, &(fx, fy, tx, ty)) in edges.iter().enumerate() {
+        let (dx, dy) = (tx - fx, ty - fy);
+        let bias = if owns_edge(dx, dy) { 0 } else { -1 };
+        row[k] = dx * (py0 - fy) - dy * (px0 - fx) + bias;
+        step_x[k] = -dy << SUB_BITS;
+        step_y[k] = dx << SUB_BITS;
+    }
+    for y in y0..=y1 {
+        let mut e = row;
+        let base = (y * width) as usize;
+        let row_px = &mut data[base + x0 as usize..=base + x1 as usize];
+        for px in row_px {
+            *px |= u8::from((e[0] | e[1] | e[2]) >= 0);
+            e[0] += step_x[0];
+            e[1] += step_x[1];
+            e[2] += step_x[2];
+        }
+        row[0] += step_y[0];
+        row[1] += step_y[1];
+        row[2] += step_y[2];
+    }
+}
+
+fn face_index_error(face: usize, f: &[usize; 3], vertex_count: usize) -> VisionError {
+    VisionError::FaceIndex {
+        face,
+        index: f.iter().copied().max().unwrap_or(0),
+        vertex_count,
+    }
+}
+
 /// Rasterises every face whose vertices all projected, checking indices on the way: `setup(face,
 /// a, b, c)` once per triangle (`None` skips it), then `emit(face, &setup, fragment)` per covered
 /// pixel.
@@ -443,12 +513,7 @@ fn raster_mesh<S>(
     for (fi, f) in faces.iter().enumerate() {
         let (Some(&a), Some(&b), Some(&c)) = (verts.get(f[0]), verts.get(f[1]), verts.get(f[2]))
         else {
-            let index = f.iter().copied().max().unwrap_or(0);
-            return Err(VisionError::FaceIndex {
-                face: fi,
-                index,
-                vertex_count: verts.len(),
-            });
+            return Err(face_index_error(fi, f, verts.len()));
         };
         if !(a.valid() && b.valid() && c.valid()) {
             continue;
@@ -469,17 +534,46 @@ pub fn silhouette_into(
     faces: &[[usize; 3]],
     out: &mut Mask,
 ) -> Result<(), VisionError> {
+    fill_mesh(cam, vertices, faces, false, out)
+}
+
+/// [`silhouette_into`] for a closed, consistently oriented mesh (every edge shared by two faces
+/// that traverse it in opposite directions), at about half the cost: it draws only the triangles
+/// of one pixel-space orientation. On a closed surface every viewing ray crosses it as often
+/// inwards as outwards, and the tie rule keeps that exact per pixel centre, so the result is the
+/// same mask whichever way the mesh is oriented. On an open mesh it misses the parts seen only
+/// from one side.
+pub fn closed_silhouette_into(
+    cam: &Camera,
+    vertices: &[Point3<f64>],
+    faces: &[[usize; 3]],
+    out: &mut Mask,
+) -> Result<(), VisionError> {
+    fill_mesh(cam, vertices, faces, true, out)
+}
+
+fn fill_mesh(
+    cam: &Camera,
+    vertices: &[Point3<f64>],
+    faces: &[[usize; 3]],
+    cull: bool,
+    out: &mut Mask,
+) -> Result<(), VisionError> {
     out.reset(cam.width, cam.height);
     let data = &mut out.data;
     with_projected(cam, vertices, |verts| {
-        raster_mesh(
-            verts,
-            faces,
-            cam.width,
-            cam.height,
-            |_, _, _, _| Some(()),
-            |_, _, frag| data[frag.index] = 1,
-        )
+        let (w, h) = (i64::from(cam.width), i64::from(cam.height));
+        for (fi, f) in faces.iter().enumerate() {
+            let (Some(&a), Some(&b), Some(&c)) =
+                (verts.get(f[0]), verts.get(f[1]), verts.get(f[2]))
+            else {
+                return Err(face_index_error(fi, f, verts.len()));
+            };
+            if a.valid() && b.valid() && c.valid() {
+                fill_triangle(a, b, c, w, h, cull, data);
+            }
+        }
+        Ok(())
     })
 }
 

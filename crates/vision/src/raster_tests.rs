@@ -164,6 +164,12 @@ fn closed_meshes_have_no_cracks_and_no_double_cover_in_random_views() {
             (v, false)
         };
         let (front, back) = coverage_counts(&cam, v, f).unwrap();
+        // Hence drawing one orientation only gives the same silhouette on closed meshes.
+        let mut both = Mask::default();
+        let mut one = Mask::default();
+        silhouette_into(&cam, v, f, &mut both).unwrap();
+        closed_silhouette_into(&cam, v, f, &mut one).unwrap();
+        assert_eq!(both, one, "view {view}: the closed-mesh silhouette differs");
         for (i, (&nf, &nb)) in front.iter().zip(&back).enumerate() {
             assert_eq!(
                 nf, nb,
