@@ -48,8 +48,8 @@ pub enum BodyError {
 
 /// Vertices the mesh aims at; the tests hold it within 5,000–20,000.
 const TARGET_VERTICES: f64 = 10_000.0;
-/// The mesh's smallest triangle angle after clean-up is at least this, degrees (the promise is 5°;
-/// the margin absorbs nothing but is cheap).
+/// The clean-up mends every triangle with an angle under this, degrees. The promise is 5°; 8° is
+/// reached on every body tried, while 15° makes the clean-up split caps into new caps for minutes.
 const CLEAN_MIN_ANGLE_DEG: f64 = 8.0;
 
 /// A body built from proportions: skeleton, rest pose, mesh, skinning weights, joint limits and

@@ -475,6 +475,9 @@ impl<'a> Remesher<'a> {
     /// Removes every triangle with an angle under `min_deg` by local edits that each improve the
     /// worst angle around them; returns how many such triangles are left.
     pub(crate) fn clean_angles(&mut self, min_deg: f64, passes: usize) -> usize {
+        // Splitting a cap can leave new caps behind; a budget keeps a pathological surface from
+        // growing the mesh without end (it then reports the triangles it could not mend).
+        let mut split_budget = self.faces.len() / 50;
         for _ in 0..passes {
             let bad: Vec<usize> = (0..self.faces.len())
                 .filter(|&f| self.face_alive[f] && self.face_min_angle(f) < min_deg)
@@ -486,7 +489,7 @@ impl<'a> Remesher<'a> {
                 if !self.face_alive[f] || self.face_min_angle(f) >= min_deg {
                     continue;
                 }
-                self.fix_face(f, min_deg);
+                self.fix_face(f, min_deg, &mut split_budget);
             }
         }
         (0..self.faces.len())
@@ -494,7 +497,7 @@ impl<'a> Remesher<'a> {
             .count()
     }
 
-    fn fix_face(&mut self, f: usize, min_deg: f64) {
+    fn fix_face(&mut self, f: usize, min_deg: f64, split_budget: &mut usize) {
         let t = self.faces[f];
         let worst_here = self.face_min_angle(f);
         // Edges by length, longest first.
@@ -520,9 +523,10 @@ impl<'a> Remesher<'a> {
                 return;
             }
         }
-        if obtuse {
+        if obtuse && *split_budget > 0 {
             let (a, b) = edges[0];
             if self.split(a, b) {
+                *split_budget -= 1;
                 return;
             }
         }

@@ -457,3 +457,48 @@ fn fitting_refuses_skeletons_it_cannot_read() {
         Err(BodyError::Proportions(_))
     ));
 }
+
+/// Timings, for the record (run with `cargo test --release -p pose -- --ignored --nocapture`).
+#[test]
+#[ignore = "a measurement, not a check; run in release"]
+fn timings() {
+    use std::time::Instant;
+    let t = Instant::now();
+    let body = BodyModel::new(&Proportions::default()).expect("builds");
+    let build = t.elapsed();
+    let mut frame = body.rest_frame();
+    set(
+        &body,
+        &mut frame,
+        joint::LEFT_FORE_ARM,
+        Channel::Zrotation,
+        -90.0,
+    );
+    set(
+        &body,
+        &mut frame,
+        joint::RIGHT_UP_LEG,
+        Channel::Xrotation,
+        -60.0,
+    );
+    set(&body, &mut frame, joint::SPINE1, Channel::Yrotation, 15.0);
+    let fk = body.skeleton().forward_kinematics(&frame);
+    let mut out = Vec::new();
+    let mut caps = Vec::new();
+    body.skin_into(&fk, &mut out);
+    let n = 2000;
+    let t = Instant::now();
+    for _ in 0..n {
+        body.skin_into(&fk, &mut out);
+    }
+    let skin = t.elapsed() / n;
+    let t = Instant::now();
+    for _ in 0..n {
+        body.proxy_into(&fk, &mut caps);
+    }
+    let proxy = t.elapsed() / n;
+    eprintln!(
+        "build {build:?}; {} vertices: skin_into {skin:?}, proxy_into {proxy:?}",
+        body.mesh().vertex_count()
+    );
+}
