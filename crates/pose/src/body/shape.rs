@@ -193,14 +193,15 @@ impl BodyShape {
         ix.pelvis = push(
             Solid::Ellipsoid {
                 centre: hips + Vector3::new(0.0, 0.005 * stature, -0.015 * stature),
-                semi_m: Vector3::new(0.165 * rs, 0.115 * rs, 0.11 * stature),
+                semi_m: Vector3::new(0.165 * rs, 0.115 * rs, 0.12 * stature),
             },
             joint::HIPS,
         );
+        // Tall enough to overlap pelvis and chest well, so the trunk has no waists between them.
         ix.abdomen = push(
             Solid::Ellipsoid {
                 centre: Point3::from((spine.coords + spine1.coords) / 2.0),
-                semi_m: Vector3::new(0.14 * rs, 0.10 * rs, 0.12 * stature),
+                semi_m: Vector3::new(0.14 * rs, 0.10 * rs, 0.17 * stature),
             },
             joint::SPINE,
         );

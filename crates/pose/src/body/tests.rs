@@ -68,6 +68,19 @@ fn default_mesh_is_a_closed_genus_zero_manifold_of_well_shaped_triangles() {
 }
 
 #[test]
+fn the_arms_stand_clear_of_the_torso_in_the_t_pose() {
+    let body = default_body();
+    let shoulder = body.rest_world()[joint::LEFT_ARM].translation.vector;
+    // Beyond the pelvis and the thighs (at most 0.17 m out) only the arms reach, and they hang no
+    // lower than their own radius below the shoulder: there is a clear gap under each arm.
+    for p in body.mesh().vertices() {
+        if p.x.abs() > 0.22 {
+            assert!(p.z > shoulder.z - 0.07, "vertex at {p} hangs under the arm");
+        }
+    }
+}
+
+#[test]
 fn other_builds_and_statures_mesh_as_well() {
     for (what, p) in [
         (
@@ -501,4 +514,32 @@ fn timings() {
         "build {build:?}; {} vertices: skin_into {skin:?}, proxy_into {proxy:?}",
         body.mesh().vertex_count()
     );
+}
+
+#[test]
+#[ignore = "writes /tmp/body_vertices.txt for a look"]
+fn dump_vertices() {
+    let body = default_body();
+    let mut frame = body.rest_frame();
+    set(
+        body,
+        &mut frame,
+        joint::LEFT_FORE_ARM,
+        Channel::Zrotation,
+        -90.0,
+    );
+    set(
+        body,
+        &mut frame,
+        joint::RIGHT_UP_LEG,
+        Channel::Xrotation,
+        -60.0,
+    );
+    set(body, &mut frame, joint::RIGHT_LEG, Channel::Xrotation, 60.0);
+    let posed = body.skin(&body.skeleton().forward_kinematics(&frame));
+    let mut s = String::new();
+    for (p, q) in body.mesh().vertices().iter().zip(&posed) {
+        s += &format!("{} {} {} {} {} {}\n", p.x, p.y, p.z, q.x, q.y, q.z);
+    }
+    std::fs::write("/tmp/body_vertices.txt", s).expect("writes");
 }
