@@ -307,11 +307,15 @@ mod tests {
 
     #[test]
     fn bad_proportions_are_refused_with_the_field_named() {
-        let mut p = Proportions::default();
-        p.forearm_m = f64::NAN;
+        let p = Proportions {
+            forearm_m: f64::NAN,
+            ..Proportions::default()
+        };
         assert!(p.validate().unwrap_err().contains("forearm_m"));
-        let mut p = Proportions::default();
-        p.thigh_m = 1.2;
+        let p = Proportions {
+            thigh_m: 1.2,
+            ..Proportions::default()
+        };
         assert!(p.validate().unwrap_err().contains("no torso"));
     }
 }
