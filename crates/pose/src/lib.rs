@@ -6,7 +6,10 @@
 //! metres; the body faces −Y in its rest pose, so its left is +X.
 
 pub mod body;
+pub mod eval;
 pub mod phrases;
+pub mod retarget;
+pub mod scene;
 pub mod skeleton;
 
 pub use skeleton::{Proportions, body_skeleton};

@@ -62,6 +62,11 @@ impl Mask {
         &self.data
     }
 
+    /// The values, mutable (for callers that composite or post-process an image in place).
+    pub fn data_mut(&mut self) -> &mut [u8] {
+        &mut self.data
+    }
+
     /// The pixel at column `x`, row `y`; 0 outside the image.
     pub fn get(&self, x: u32, y: u32) -> u8 {
         if x >= self.width || y >= self.height {
@@ -150,6 +155,11 @@ impl DepthMap {
         &self.data
     }
 
+    /// The values, mutable (for callers that composite or post-process an image in place).
+    pub fn data_mut(&mut self) -> &mut [f32] {
+        &mut self.data
+    }
+
     /// Depth at column `x`, row `y`, metres; infinite where empty and outside the image.
     pub fn get(&self, x: u32, y: u32) -> f32 {
         if x >= self.width || y >= self.height {
@@ -213,6 +223,11 @@ impl RgbImage {
     /// The bytes, `r g b` per pixel, row-major.
     pub fn data(&self) -> &[u8] {
         &self.data
+    }
+
+    /// The values, mutable (for callers that composite or post-process an image in place).
+    pub fn data_mut(&mut self) -> &mut [u8] {
+        &mut self.data
     }
 
     /// The colour at column `x`, row `y`; black outside the image.
