@@ -50,6 +50,95 @@ pub enum Command {
         #[command(subcommand)]
         command: LabanCommand,
     },
+    /// Compare an estimated motion with ground truth: MPJPE, Procrustes-aligned MPJPE and PCK over
+    /// the 15 HumanEva joints, per joint and over time.
+    Eval(EvalArgs),
+    /// Film a synthetic multi-camera take with exact ground truth: a body dancing a built-in phrase
+    /// (or any motion file), rendered by a ring of calibrated cameras into a take directory.
+    Synth(SynthArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// The take directory to write (created; files in it are replaced).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A motion to film (motion JSON, BVH, C3D, TRC…), retargeted onto the body; by default the
+    /// built-in phrases.
+    #[arg(long, conflicts_with = "phrases")]
+    pub motion: Option<PathBuf>,
+    /// Built-in phrases to dance one after another (comma-separated): arm-circles, port-de-bras,
+    /// turn, jump, travelling-steps, deep-bend, kick, bow.
+    #[arg(
+        long = "phrase",
+        value_delimiter = ',',
+        default_value = "port-de-bras,turn,jump,kick"
+    )]
+    pub phrases: Vec<String>,
+    /// Number of cameras, on a ring around the performer.
+    #[arg(long, default_value_t = 4)]
+    pub cameras: usize,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "640x480")]
+    pub size: String,
+    /// Frame rate of the take.
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// Number of frames (by default the whole motion; longer phrases repeat).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Sensor noise, standard deviation in 8-bit levels (0 for clean images).
+    #[arg(long, default_value_t = 2.0)]
+    pub noise: f64,
+    /// Also write the OpenPose BODY_25 keypoints a detector would report, per camera and frame.
+    #[arg(long)]
+    pub keypoints: bool,
+    /// Pixel noise of the keypoints (standard deviation, pixels).
+    #[arg(long, default_value_t = 3.0)]
+    pub keypoint_noise_px: f64,
+    /// Share of keypoints dropped (reported with confidence 0).
+    #[arg(long, default_value_t = 0.05)]
+    pub keypoint_dropout: f64,
+    /// Write each camera as an H.264 MP4 instead of a PNG sequence.
+    #[arg(long)]
+    pub video: bool,
+    /// Seed of every random choice; the same seed writes the same bytes.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The performer's standing height, metres (ignored with --motion, whose proportions are used).
+    #[arg(long, default_value_t = 1.70)]
+    pub body_height: f64,
+    /// The performer's build: 1 average, 0.8 slender, 1.3 heavy.
+    #[arg(long, default_value_t = 1.0)]
+    pub girth: f64,
+    /// Radius of the camera ring, metres.
+    #[arg(long, default_value_t = 3.6)]
+    pub rig_radius: f64,
+    /// Height of the cameras, metres.
+    #[arg(long, default_value_t = 1.5)]
+    pub rig_height: f64,
+    /// Horizontal field of view of every camera, degrees.
+    #[arg(long, default_value_t = 60.0)]
+    pub fov: f64,
+    /// No pillar hiding part of the performer from the last camera.
+    #[arg(long)]
+    pub no_occluder: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// The estimated motion (motion JSON or any readable mocap file).
+    #[arg(long)]
+    pub estimate: PathBuf,
+    /// The ground truth (e.g. `truth.json` of a synthetic take).
+    #[arg(long)]
+    pub truth: PathBuf,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also draw the error over time per joint into this SVG file.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]

@@ -8,6 +8,7 @@ pub mod export;
 pub mod http;
 pub mod metrics;
 pub mod motion_cli;
+pub mod pose_cli;
 pub mod search;
 pub mod state;
 pub mod webhook;

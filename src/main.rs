@@ -23,6 +23,8 @@ fn main() -> anyhow::Result<()> {
     let command = match cli.command {
         Command::Motion { command } => return orchesis::motion_cli::run(command),
         Command::Laban { command } => return orchesis::motion_cli::laban(command),
+        Command::Eval(args) => return orchesis::pose_cli::eval(args),
+        Command::Synth(args) => return orchesis::pose_cli::synth(args),
         other => other,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
@@ -147,7 +149,11 @@ async fn run(command: Command) -> anyhow::Result<()> {
             store.close().await;
             Ok(())
         }
-        Command::Bench(_) | Command::Motion { .. } | Command::Laban { .. } => {
+        Command::Bench(_)
+        | Command::Motion { .. }
+        | Command::Laban { .. }
+        | Command::Eval(_)
+        | Command::Synth(_) => {
             unreachable!("handled before the runtime starts")
         }
     }

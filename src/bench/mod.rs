@@ -8,6 +8,7 @@ mod geometry;
 pub mod ingest;
 mod laban;
 mod queue;
+mod render;
 
 use std::time::Instant;
 
@@ -102,7 +103,7 @@ pub fn time_runs<T>(runs: usize, mut f: impl FnMut() -> T) -> Timing {
 }
 
 /// The suites `orchesis bench` knows. Each suite module adds itself here.
-pub const SUITES: &[&str] = &["formats", "geometry", "ingest", "laban", "queue"];
+pub const SUITES: &[&str] = &["formats", "geometry", "ingest", "laban", "queue", "render"];
 
 /// Runs the suite `args` names; `--quick` shrinks run counts (for smoke tests in CI).
 pub fn run_suite(args: &crate::config::BenchArgs) -> anyhow::Result<Vec<Record>> {
@@ -113,6 +114,7 @@ pub fn run_suite(args: &crate::config::BenchArgs) -> anyhow::Result<Vec<Record>>
         "ingest" => ingest::run(quick),
         "laban" => Ok(laban::run(quick)),
         "queue" => queue::run(quick, args.database_url.as_deref()),
+        "render" => render::run(quick),
         other => anyhow::bail!(
             "unknown bench suite `{other}`; known suites: {}",
             SUITES.join(", ")

@@ -17,5 +17,6 @@ mod motions;
 mod resources;
 mod s3;
 mod search;
+mod synth;
 mod tus;
 mod webhooks;
