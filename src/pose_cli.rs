@@ -253,8 +253,9 @@ pub fn synth(args: SynthArgs) -> anyhow::Result<()> {
 fn synth_motion(args: &SynthArgs) -> anyhow::Result<(pose::Proportions, Motion, String)> {
     if let Some(path) = &args.motion {
         let (_, imported) = read_file(path, None)?;
-        let (p, m) = pose::retarget::retarget(&imported.motion)
+        let (p, mut m) = pose::retarget::retarget(&imported.motion)
             .with_context(|| format!("putting {} on the body", path.display()))?;
+        pose::retarget::centre_on_floor(&mut m);
         return Ok((p, m, path.display().to_string()));
     }
     let mut phrases = Vec::new();

@@ -506,10 +506,8 @@ pub fn phrase_motion(
         if variation.mirror {
             pose = mirrored(&pose);
         }
-        let facing = UnitQuaternion::from_axis_angle(
-            &Vector3::z_axis(),
-            variation.facing_deg.to_radians(),
-        );
+        let facing =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), variation.facing_deg.to_radians());
         let mut frame = to_channels(&skeleton, &pose, &facing);
         if let Some(prev) = &previous {
             unwrap_angles(&skeleton, prev, &mut frame);

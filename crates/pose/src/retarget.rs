@@ -326,6 +326,38 @@ fn frame_channels(
     Some(out)
 }
 
+/// Moves a body motion (channels of [`body_skeleton`]) so its pelvis is, on average, over the world
+/// origin and its lowest ankle over the whole take is at the rest ankle height: a motion captured
+/// anywhere (a Kinect's camera space, a studio's corner) then stands on the floor in the middle of
+/// a capture volume.
+pub fn centre_on_floor(m: &mut Motion) {
+    let frames = m.frame_count();
+    if frames == 0 {
+        return;
+    }
+    let ankle_rest = m.skeleton.rest_positions()[J::LEFT_FOOT].z;
+    let mut mean = Vector3::zeros();
+    let mut lowest = f64::INFINITY;
+    for f in 0..frames {
+        let w = m
+            .world_positions(f)
+            .expect("frame index is within the motion");
+        mean += w[J::HIPS];
+        lowest = lowest.min(w[J::LEFT_FOOT].z).min(w[J::RIGHT_FOOT].z);
+    }
+    mean /= frames as f64;
+    let shift = [-mean.x, -mean.y, ankle_rest - lowest];
+    let n = m.skeleton.channel_count();
+    if let MotionData::Channels { values } = &mut m.data {
+        // The root's first three channels are its position (see `body_skeleton`).
+        for frame in values.chunks_exact_mut(n) {
+            for (v, d) in frame.iter_mut().zip(shift) {
+                *v += d;
+            }
+        }
+    }
+}
+
 /// The rotation whose X axis is along `left` and whose Z axis is `up` made orthogonal to it.
 fn frame_from(left: Vector3<f64>, up: Vector3<f64>) -> UnitQuaternion<f64> {
     let x = left.normalize();
@@ -364,7 +396,7 @@ mod tests {
     fn a_centimetre_y_up_bvh_take_retargets_and_bad_motions_are_refused() {
         // A CMU-like 31-joint skeleton in centimetres, Y up, driven by sinusoids.
         let m = formats::synth::humanoid_take(40, 30.0);
-        let (p, r) = retarget(&m).unwrap();
+        let (p, mut r) = retarget(&m).unwrap();
         assert_eq!(r.frame_count(), 40);
         // Its thigh is 42 cm, its forearm 25 cm.
         assert!((p.thigh_m - 0.42).abs() < 1e-6, "{}", p.thigh_m);
@@ -394,6 +426,16 @@ mod tests {
                 assert!((ds.norm() - dd.norm()).abs() < 1e-6);
             }
         }
+        // Centred, it stands on the floor at the origin.
+        centre_on_floor(&mut r);
+        let ankle = r.skeleton.rest_positions()[J::LEFT_FOOT].z;
+        let (mut low, mut mean) = (f64::INFINITY, Vector3::zeros());
+        for f in 0..40 {
+            let w = r.world_positions(f).unwrap();
+            low = low.min(w[J::LEFT_FOOT].z).min(w[J::RIGHT_FOOT].z);
+            mean += w[J::HIPS] / 40.0;
+        }
+        assert!((low - ankle).abs() < 1e-9 && mean.xy().norm() < 1e-9);
         let missing = Motion::new(
             motion::Skeleton::new(vec![motion::Joint {
                 name: "Hips".into(),
