@@ -486,7 +486,7 @@ mod tests {
         let t = truth();
         let n = t.skeleton.len();
         let holes = positions_motion(&t, |i, p| {
-            if i % n == crate::skeleton::joint::LEFT_HAND && (i / n) % 2 == 0 {
+            if i % n == crate::skeleton::joint::LEFT_HAND && (i / n).is_multiple_of(2) {
                 Vector3::repeat(f64::NAN)
             } else {
                 p + Vector3::new(0.0, 0.0, 0.12)
