@@ -120,19 +120,29 @@ fn main() -> Result<(), vision::VisionError> {
         }
     };
 
-    let (serial_mesh, serial_mesh_cpu) = rate(1000, || {
-        wiggle(&mut v);
-        for (cam, m) in cams.iter().zip(&mut masks) {
-            silhouette_into(cam, &v, &f, m).expect("valid mesh");
+    // A checksum of the masks at fixed poses (FNV-1a), so that a change to the rasteriser can be
+    // checked to draw exactly the same pixels as before.
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    for k in 0..64 {
+        let d = Vector3::new(
+            0.003 * f64::from(k),
+            -0.002 * f64::from(k),
+            0.001 * f64::from(k),
+        );
+        let moved: Vec<Point3<f64>> = base.iter().map(|b| b + d).collect();
+        for cam in &cams {
+            let mut a = Mask::default();
+            let mut b = Mask::default();
+            closed_silhouette_into(cam, &moved, &f, &mut a).expect("valid mesh");
+            silhouette_into(cam, &moved, &f, &mut b).expect("valid mesh");
+            assert_eq!(a, b, "closed and two-sided silhouettes differ");
+            for &byte in a.data() {
+                hash = (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+            }
         }
-    });
-    let (parallel_mesh, _) = rate(1000, || {
-        wiggle(&mut v);
-        vision::render_views_into(&cams, &mut masks, |cam, m| silhouette_into(cam, &v, &f, m))
-            .expect("valid mesh");
-    });
-    let covered: usize = masks.iter().map(Mask::count).sum();
-    // The body is closed, so drawing one orientation gives the same masks at half the cost.
+    }
+    println!("mask checksum {hash:016x}");
+
     let (closed_serial, closed_serial_cpu) = rate(1000, || {
         wiggle(&mut v);
         for (cam, m) in cams.iter().zip(&mut masks) {
@@ -150,7 +160,22 @@ fn main() -> Result<(), vision::VisionError> {
         "closed-mesh silhouettes, same mesh and cameras: serial {closed_serial:.0} sets/s (per CPU \
          second {closed_serial_cpu:.0?}), parallel {closed_parallel:.0} sets/s (target 500)"
     );
+    if std::env::args().any(|a| a == "--closed") {
+        return Ok(());
+    }
 
+    let (serial_mesh, serial_mesh_cpu) = rate(1000, || {
+        wiggle(&mut v);
+        for (cam, m) in cams.iter().zip(&mut masks) {
+            silhouette_into(cam, &v, &f, m).expect("valid mesh");
+        }
+    });
+    let (parallel_mesh, _) = rate(1000, || {
+        wiggle(&mut v);
+        vision::render_views_into(&cams, &mut masks, |cam, m| silhouette_into(cam, &v, &f, m))
+            .expect("valid mesh");
+    });
+    let covered: usize = masks.iter().map(Mask::count).sum();
     println!(
         "mesh silhouettes, {} vertices / {} faces into 4 × 640×480: serial {serial_mesh:.0} sets/s \
          (per CPU second {serial_mesh_cpu:.0?}), parallel {parallel_mesh:.0} sets/s (target 500); \

@@ -336,16 +336,46 @@ impl Projector {
             return invalid;
         }
         Vert {
-            x: (u.clamp(-CLAMP_PX, CLAMP_PX) * SUB).round() as i32,
-            y: (v.clamp(-CLAMP_PX, CLAMP_PX) * SUB).round() as i32,
+            x: snap(u),
+            y: snap(v),
             z: z as f32,
             u,
             v,
         }
     }
+
+    /// Only the snapped coordinates of [`Projector::vert`] (the same values, `INVALID` alike), for
+    /// the silhouette, which needs nothing else.
+    #[inline]
+    fn snapped(&self, p_world: &Point3<f64>) -> [i32; 2] {
+        let [x, y, z] = self.camera(p_world);
+        if z.partial_cmp(&NEAR_M) != Some(std::cmp::Ordering::Greater) {
+            return [INVALID; 2];
+        }
+        let (xd, yd) = self.lens.distort_normalized(x / z, y / z);
+        let u = self.fx * xd + self.cx;
+        let v = self.fy * yd + self.cy;
+        if !(u.is_finite() && v.is_finite()) {
+            return [INVALID; 2];
+        }
+        [snap(u), snap(v)]
+    }
+}
+
+/// A finite pixel coordinate clamped and snapped to 1/256 px, rounding halves away from zero: the
+/// same as `(p.clamp(..) * SUB).round() as i32`, without the libm call (x86-64's baseline has no
+/// rounding instruction). `s - trunc(s)` is exact for `|s| ≤ 2²⁸`, so the comparisons are too.
+#[inline(always)]
+fn snap(p: f64) -> i32 {
+    let s = p.clamp(-CLAMP_PX, CLAMP_PX) * SUB;
+    let t = s as i32;
+    let frac = s - f64::from(t);
+    t + i32::from(frac >= 0.5) - i32::from(frac <= -0.5)
 }
 
 thread_local! {
+    // Snapped vertices for the silhouettes, reused likewise.
+    static SNAPPED: RefCell<Vec<[i32; 2]>> = const { RefCell::new(Vec::new()) };
     // Projected vertices, reused across calls on the same thread (rayon's workers included) so that
     // a render allocates nothing once warm.
     static SCRATCH: RefCell<Vec<Vert>> = const { RefCell::new(Vec::new()) };
@@ -444,22 +474,27 @@ fn raster_triangle(
 }
 
 /// Sets to 1 every pixel of `data` (row-major, `width` wide) whose centre [`raster_triangle`] would
-/// emit. The silhouette's hot loop: the store is unconditional (`|=` of the coverage bit), because
-/// at body resolution most triangles span a few pixels and a branch per pixel mispredicts half the
-/// time, which measured slower than writing every pixel of the bounding box.
+/// emit, for the triangle `a b c` in snapped coordinates (all valid). The silhouette's hot loop:
+/// stores are unconditional (`|=` of the coverage bit), because at body resolution most triangles
+/// span a few pixels and a branch per pixel mispredicts half the time.
+///
+/// A triangle whose hull spans under 4 px each way, inside the image, is drawn as a fixed 4×4
+/// block of pixel centres from the first covered row and column, without loops or clamping:
+/// centres of the block outside the hull fail an edge test anyway (exactly, in integers), and its
+/// edge functions fit in i32 (differences under 2¹² snapped units times under 2¹³).
 #[inline(always)]
 fn fill_triangle(
-    a: Vert,
-    b: Vert,
-    c: Vert,
+    a: [i32; 2],
+    b: [i32; 2],
+    c: [i32; 2],
     width: i64,
     height: i64,
     cull_counter_clockwise: bool,
     data: &mut [u8],
 ) {
-    let (ax, ay) = (i64::from(a.x), i64::from(a.y));
-    let (mut bx, mut by) = (i64::from(b.x), i64::from(b.y));
-    let (mut cx, mut cy) = (i64::from(c.x), i64::from(c.y));
+    let (ax, ay) = (i64::from(a[0]), i64::from(a[1]));
+    let (mut bx, mut by) = (i64::from(b[0]), i64::from(b[1]));
+    let (mut cx, mut cy) = (i64::from(c[0]), i64::from(c[1]));
     let signed = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
     if signed == 0 || (cull_counter_clockwise && signed > 0) {
         return;
@@ -469,10 +504,34 @@ fn fill_triangle(
         std::mem::swap(&mut by, &mut cy);
     }
     // Pixel centres are at multiples of SUB; the bounding box covers those inside the hull.
-    let x0 = ((ax.min(bx).min(cx) + (1 << SUB_BITS) - 1) >> SUB_BITS).max(0);
-    let x1 = (ax.max(bx).max(cx) >> SUB_BITS).min(width - 1);
-    let y0 = ((ay.min(by).min(cy) + (1 << SUB_BITS) - 1) >> SUB_BITS).max(0);
-    let y1 = (ay.max(by).max(cy) >> SUB_BITS).min(height - 1);
+    let (min_x, max_x) = (ax.min(bx).min(cx), ax.max(bx).max(cx));
+    let (min_y, max_y) = (ay.min(by).min(cy), ay.max(by).max(cy));
+    let x0 = (min_x + (1 << SUB_BITS) - 1) >> SUB_BITS;
+    let x1 = max_x >> SUB_BITS;
+    let y0 = (min_y + (1 << SUB_BITS) - 1) >> SUB_BITS;
+    let y1 = max_y >> SUB_BITS;
+    if x0 > x1 || y0 > y1 {
+        return;
+    }
+    const SMALL: i64 = 4;
+    if max_x - min_x < SMALL << SUB_BITS
+        && max_y - min_y < SMALL << SUB_BITS
+        && x0 >= 0
+        && y0 >= 0
+        && x0 + SMALL <= width
+        && y0 + SMALL <= height
+    {
+        fill_small(
+            [ax, ay, bx, by, cx, cy].map(|v| v as i32),
+            x0,
+            y0,
+            width,
+            data,
+        );
+        return;
+    }
+    let (x0, x1) = (x0.max(0), x1.min(width - 1));
+    let (y0, y1) = (y0.max(0), y1.min(height - 1));
     if x0 > x1 || y0 > y1 {
         return;
     }
@@ -502,6 +561,39 @@ fn fill_triangle(
         row[0] += step_y[0];
         row[1] += step_y[1];
         row[2] += step_y[2];
+    }
+}
+
+/// The 4×4 block of [`fill_triangle`]: `v` is the counter-clockwise triangle `[ax, ay, bx, by, cx,
+/// cy]`, and the block's top-left pixel `(x0, y0)` has the whole block inside the image.
+#[inline(always)]
+fn fill_small(v: [i32; 6], x0: i64, y0: i64, width: i64, data: &mut [u8]) {
+    let [ax, ay, bx, by, cx, cy] = v;
+    let (px0, py0) = ((x0 as i32) << SUB_BITS, (y0 as i32) << SUB_BITS);
+    let edges = [(bx, by, cx, cy), (cx, cy, ax, ay), (ax, ay, bx, by)];
+    let mut row = [0i32; 3];
+    let mut step_x = [0i32; 3];
+    let mut step_y = [0i32; 3];
+    for (k, &(fx, fy, tx, ty)) in edges.iter().enumerate() {
+        let (dx, dy) = (tx - fx, ty - fy);
+        let bias = if dy > 0 || (dy == 0 && dx < 0) { 0 } else { -1 };
+        row[k] = dx * (py0 - fy) - dy * (px0 - fx) + bias;
+        step_x[k] = -dy << SUB_BITS;
+        step_y[k] = dx << SUB_BITS;
+    }
+    let mut at = (y0 * width + x0) as usize;
+    for _ in 0..4 {
+        let mut bits = 0u32;
+        for i in 0..4 {
+            let e = [0, 1, 2].map(|k| row[k] + i * step_x[k]);
+            bits |= u32::from((e[0] | e[1] | e[2]) >= 0) << (8 * i);
+        }
+        let px: &mut [u8; 4] = (&mut data[at..at + 4]).try_into().expect("4 bytes");
+        *px = (u32::from_le_bytes(*px) | bits).to_le_bytes();
+        row[0] += step_y[0];
+        row[1] += step_y[1];
+        row[2] += step_y[2];
+        at += width as usize;
     }
 }
 
@@ -576,7 +668,10 @@ fn fill_mesh(
 ) -> Result<(), VisionError> {
     out.reset(cam.width, cam.height);
     let data = &mut out.data;
-    with_projected(cam, vertices, |verts| {
+    SNAPPED.with_borrow_mut(|verts| {
+        let proj = Projector::new(cam);
+        verts.clear();
+        verts.extend(vertices.iter().map(|p| proj.snapped(p)));
         let (w, h) = (i64::from(cam.width), i64::from(cam.height));
         for (fi, f) in faces.iter().enumerate() {
             let (Some(&a), Some(&b), Some(&c)) =
@@ -584,7 +679,7 @@ fn fill_mesh(
             else {
                 return Err(face_index_error(fi, f, verts.len()));
             };
-            if a.valid() && b.valid() && c.valid() {
+            if a[0] != INVALID && b[0] != INVALID && c[0] != INVALID {
                 fill_triangle(a, b, c, w, h, cull, data);
             }
         }
