@@ -478,10 +478,10 @@ fn raster_triangle(
 /// stores are unconditional (`|=` of the coverage bit), because at body resolution most triangles
 /// span a few pixels and a branch per pixel mispredicts half the time.
 ///
-/// A triangle whose hull spans under 4 px each way, inside the image, is drawn as a fixed 4×4
-/// block of pixel centres from the first covered row and column, without loops or clamping:
-/// centres of the block outside the hull fail an edge test anyway (exactly, in integers), and its
-/// edge functions fit in i32 (differences under 2¹² snapped units times under 2¹³).
+/// A triangle whose hull spans under 4 px across and 64 px down, inside the image, is drawn as rows
+/// of 4 pixel centres from the first covered column, without clamping: centres outside the hull
+/// fail an edge test anyway (exactly, in integers), and its edge functions fit in i32 (differences
+/// under 2¹⁴ snapped units times under 2¹⁵).
 #[inline(always)]
 fn fill_triangle(
     a: [i32; 2],
@@ -513,18 +513,18 @@ fn fill_triangle(
     if x0 > x1 || y0 > y1 {
         return;
     }
-    const SMALL: i64 = 4;
-    if max_x - min_x < SMALL << SUB_BITS
-        && max_y - min_y < SMALL << SUB_BITS
+    if max_x - min_x < 4 << SUB_BITS
+        && max_y - min_y < 64 << SUB_BITS
         && x0 >= 0
         && y0 >= 0
-        && x0 + SMALL <= width
-        && y0 + SMALL <= height
+        && x0 + 4 <= width
+        && y1 < height
     {
-        fill_small(
+        fill_narrow(
             [ax, ay, bx, by, cx, cy].map(|v| v as i32),
             x0,
             y0,
+            y1 - y0 + 1,
             width,
             data,
         );
@@ -564,35 +564,42 @@ fn fill_triangle(
     }
 }
 
-/// The 4×4 block of [`fill_triangle`]: `v` is the counter-clockwise triangle `[ax, ay, bx, by, cx,
-/// cy]`, and the block's top-left pixel `(x0, y0)` has the whole block inside the image.
+/// The narrow-triangle path of [`fill_triangle`]: `v` is the counter-clockwise triangle `[ax, ay,
+/// bx, by, cx, cy]`, drawn as `rows` rows of 4 pixel centres from `(x0, y0)`, all inside the image.
 #[inline(always)]
-fn fill_small(v: [i32; 6], x0: i64, y0: i64, width: i64, data: &mut [u8]) {
+fn fill_narrow(v: [i32; 6], x0: i64, y0: i64, rows: i64, width: i64, data: &mut [u8]) {
     let [ax, ay, bx, by, cx, cy] = v;
     let (px0, py0) = ((x0 as i32) << SUB_BITS, (y0 as i32) << SUB_BITS);
     let edges = [(bx, by, cx, cy), (cx, cy, ax, ay), (ax, ay, bx, by)];
-    let mut row = [0i32; 3];
-    let mut step_x = [0i32; 3];
+    // Edge k at the 4 centres of the current row, and its step to the next row.
+    let mut e = [[0i32; 4]; 3];
     let mut step_y = [0i32; 3];
     for (k, &(fx, fy, tx, ty)) in edges.iter().enumerate() {
         let (dx, dy) = (tx - fx, ty - fy);
         let bias = if dy > 0 || (dy == 0 && dx < 0) { 0 } else { -1 };
-        row[k] = dx * (py0 - fy) - dy * (px0 - fx) + bias;
-        step_x[k] = -dy << SUB_BITS;
+        let start = dx * (py0 - fy) - dy * (px0 - fx) + bias;
+        let step_x = -dy << SUB_BITS;
+        e[k] = [
+            start,
+            start + step_x,
+            start + 2 * step_x,
+            start + 3 * step_x,
+        ];
         step_y[k] = dx << SUB_BITS;
     }
     let mut at = (y0 * width + x0) as usize;
-    for _ in 0..4 {
-        let mut bits = 0u32;
-        for i in 0..4 {
-            let e = [0, 1, 2].map(|k| row[k] + i * step_x[k]);
-            bits |= u32::from((e[0] | e[1] | e[2]) >= 0) << (8 * i);
+    for _ in 0..rows {
+        let mut bits = [0u8; 4];
+        for (i, b) in bits.iter_mut().enumerate() {
+            *b = u8::from((e[0][i] | e[1][i] | e[2][i]) >= 0);
         }
         let px: &mut [u8; 4] = (&mut data[at..at + 4]).try_into().expect("4 bytes");
-        *px = (u32::from_le_bytes(*px) | bits).to_le_bytes();
-        row[0] += step_y[0];
-        row[1] += step_y[1];
-        row[2] += step_y[2];
+        *px = (u32::from_le_bytes(*px) | u32::from_le_bytes(bits)).to_le_bytes();
+        for (ek, &sk) in e.iter_mut().zip(&step_y) {
+            for v in ek {
+                *v += sk;
+            }
+        }
         at += width as usize;
     }
 }
