@@ -360,6 +360,29 @@ impl Projector {
         }
         [snap(u), snap(v)]
     }
+
+    /// [`Projector::snapped`] of `N` vertices at once, lane by lane with the same operations in the
+    /// same order (so the same values), branch-free so that the lanes vectorise.
+    #[inline(always)]
+    fn snapped_lanes<const N: usize>(&self, p: &[Point3<f64>; N]) -> [[i32; 2]; N] {
+        let c = p.map(|p| self.camera(&p));
+        let mut out = [[INVALID; 2]; N];
+        let mut u = [0.0; N];
+        let mut v = [0.0; N];
+        for i in 0..N {
+            let z = c[i][2];
+            let (xd, yd) = self.lens.distort_normalized(c[i][0] / z, c[i][1] / z);
+            u[i] = self.fx * xd + self.cx;
+            v[i] = self.fy * yd + self.cy;
+        }
+        for i in 0..N {
+            // NaN z fails the comparison too, as in `snapped`.
+            if c[i][2] > NEAR_M && u[i].is_finite() && v[i].is_finite() {
+                out[i] = [snap(u[i]), snap(v[i])];
+            }
+        }
+        out
+    }
 }
 
 /// A finite pixel coordinate clamped and snapped to 1/256 px, rounding halves away from zero: the
@@ -678,7 +701,13 @@ fn fill_mesh(
     SNAPPED.with_borrow_mut(|verts| {
         let proj = Projector::new(cam);
         verts.clear();
-        verts.extend(vertices.iter().map(|p| proj.snapped(p)));
+        let chunks = vertices.chunks_exact(4);
+        let rest = chunks.remainder();
+        for chunk in chunks {
+            let chunk: &[Point3<f64>; 4] = chunk.try_into().expect("4 vertices");
+            verts.extend(proj.snapped_lanes(chunk));
+        }
+        verts.extend(rest.iter().map(|p| proj.snapped(p)));
         let (w, h) = (i64::from(cam.width), i64::from(cam.height));
         for (fi, f) in faces.iter().enumerate() {
             let (Some(&a), Some(&b), Some(&c)) =
