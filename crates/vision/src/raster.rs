@@ -701,10 +701,10 @@ fn fill_mesh(
     SNAPPED.with_borrow_mut(|verts| {
         let proj = Projector::new(cam);
         verts.clear();
-        let chunks = vertices.chunks_exact(4);
+        let chunks = vertices.chunks_exact(8);
         let rest = chunks.remainder();
         for chunk in chunks {
-            let chunk: &[Point3<f64>; 4] = chunk.try_into().expect("4 vertices");
+            let chunk: &[Point3<f64>; 8] = chunk.try_into().expect("8 vertices");
             verts.extend(proj.snapped_lanes(chunk));
         }
         verts.extend(rest.iter().map(|p| proj.snapped(p)));
