@@ -336,16 +336,69 @@ impl Projector {
             return invalid;
         }
         Vert {
-            x: (u.clamp(-CLAMP_PX, CLAMP_PX) * SUB).round() as i32,
-            y: (v.clamp(-CLAMP_PX, CLAMP_PX) * SUB).round() as i32,
+            x: snap(u),
+            y: snap(v),
             z: z as f32,
             u,
             v,
         }
     }
+
+    /// Only the snapped coordinates of [`Projector::vert`] (the same values, `INVALID` alike), for
+    /// the silhouette, which needs nothing else.
+    #[inline]
+    fn snapped(&self, p_world: &Point3<f64>) -> [i32; 2] {
+        let [x, y, z] = self.camera(p_world);
+        if z.partial_cmp(&NEAR_M) != Some(std::cmp::Ordering::Greater) {
+            return [INVALID; 2];
+        }
+        let (xd, yd) = self.lens.distort_normalized(x / z, y / z);
+        let u = self.fx * xd + self.cx;
+        let v = self.fy * yd + self.cy;
+        if !(u.is_finite() && v.is_finite()) {
+            return [INVALID; 2];
+        }
+        [snap(u), snap(v)]
+    }
+
+    /// [`Projector::snapped`] of `N` vertices at once, lane by lane with the same operations in the
+    /// same order (so the same values), branch-free so that the lanes vectorise.
+    #[inline(always)]
+    fn snapped_lanes<const N: usize>(&self, p: &[Point3<f64>; N]) -> [[i32; 2]; N] {
+        let c = p.map(|p| self.camera(&p));
+        let mut out = [[INVALID; 2]; N];
+        let mut u = [0.0; N];
+        let mut v = [0.0; N];
+        for i in 0..N {
+            let z = c[i][2];
+            let (xd, yd) = self.lens.distort_normalized(c[i][0] / z, c[i][1] / z);
+            u[i] = self.fx * xd + self.cx;
+            v[i] = self.fy * yd + self.cy;
+        }
+        for i in 0..N {
+            // NaN z fails the comparison too, as in `snapped`.
+            if c[i][2] > NEAR_M && u[i].is_finite() && v[i].is_finite() {
+                out[i] = [snap(u[i]), snap(v[i])];
+            }
+        }
+        out
+    }
+}
+
+/// A finite pixel coordinate clamped and snapped to 1/256 px, rounding halves away from zero: the
+/// same as `(p.clamp(..) * SUB).round() as i32`, without the libm call (x86-64's baseline has no
+/// rounding instruction). `s - trunc(s)` is exact for `|s| ≤ 2²⁸`, so the comparisons are too.
+#[inline(always)]
+fn snap(p: f64) -> i32 {
+    let s = p.clamp(-CLAMP_PX, CLAMP_PX) * SUB;
+    let t = s as i32;
+    let frac = s - f64::from(t);
+    t + i32::from(frac >= 0.5) - i32::from(frac <= -0.5)
 }
 
 thread_local! {
+    // Snapped vertices for the silhouettes, reused likewise.
+    static SNAPPED: RefCell<Vec<[i32; 2]>> = const { RefCell::new(Vec::new()) };
     // Projected vertices, reused across calls on the same thread (rayon's workers included) so that
     // a render allocates nothing once warm.
     static SCRATCH: RefCell<Vec<Vert>> = const { RefCell::new(Vec::new()) };
@@ -444,22 +497,27 @@ fn raster_triangle(
 }
 
 /// Sets to 1 every pixel of `data` (row-major, `width` wide) whose centre [`raster_triangle`] would
-/// emit. The silhouette's hot loop: the store is unconditional (`|=` of the coverage bit), because
-/// at body resolution most triangles span a few pixels and a branch per pixel mispredicts half the
-/// time, which measured slower than writing every pixel of the bounding box.
+/// emit, for the triangle `a b c` in snapped coordinates (all valid). The silhouette's hot loop:
+/// stores are unconditional (`|=` of the coverage bit), because at body resolution most triangles
+/// span a few pixels and a branch per pixel mispredicts half the time.
+///
+/// A triangle whose hull spans under 4 px across and 64 px down, inside the image, is drawn as rows
+/// of 4 pixel centres from the first covered column, without clamping: centres outside the hull
+/// fail an edge test anyway (exactly, in integers), and its edge functions fit in i32 (differences
+/// under 2¹⁴ snapped units times under 2¹⁵).
 #[inline(always)]
 fn fill_triangle(
-    a: Vert,
-    b: Vert,
-    c: Vert,
+    a: [i32; 2],
+    b: [i32; 2],
+    c: [i32; 2],
     width: i64,
     height: i64,
     cull_counter_clockwise: bool,
     data: &mut [u8],
 ) {
-    let (ax, ay) = (i64::from(a.x), i64::from(a.y));
-    let (mut bx, mut by) = (i64::from(b.x), i64::from(b.y));
-    let (mut cx, mut cy) = (i64::from(c.x), i64::from(c.y));
+    let (ax, ay) = (i64::from(a[0]), i64::from(a[1]));
+    let (mut bx, mut by) = (i64::from(b[0]), i64::from(b[1]));
+    let (mut cx, mut cy) = (i64::from(c[0]), i64::from(c[1]));
     let signed = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
     if signed == 0 || (cull_counter_clockwise && signed > 0) {
         return;
@@ -469,10 +527,34 @@ fn fill_triangle(
         std::mem::swap(&mut by, &mut cy);
     }
     // Pixel centres are at multiples of SUB; the bounding box covers those inside the hull.
-    let x0 = ((ax.min(bx).min(cx) + (1 << SUB_BITS) - 1) >> SUB_BITS).max(0);
-    let x1 = (ax.max(bx).max(cx) >> SUB_BITS).min(width - 1);
-    let y0 = ((ay.min(by).min(cy) + (1 << SUB_BITS) - 1) >> SUB_BITS).max(0);
-    let y1 = (ay.max(by).max(cy) >> SUB_BITS).min(height - 1);
+    let (min_x, max_x) = (ax.min(bx).min(cx), ax.max(bx).max(cx));
+    let (min_y, max_y) = (ay.min(by).min(cy), ay.max(by).max(cy));
+    let x0 = (min_x + (1 << SUB_BITS) - 1) >> SUB_BITS;
+    let x1 = max_x >> SUB_BITS;
+    let y0 = (min_y + (1 << SUB_BITS) - 1) >> SUB_BITS;
+    let y1 = max_y >> SUB_BITS;
+    if x0 > x1 || y0 > y1 {
+        return;
+    }
+    if max_x - min_x < 4 << SUB_BITS
+        && max_y - min_y < 64 << SUB_BITS
+        && x0 >= 0
+        && y0 >= 0
+        && x0 + 4 <= width
+        && y1 < height
+    {
+        fill_narrow(
+            [ax, ay, bx, by, cx, cy].map(|v| v as i32),
+            x0,
+            y0,
+            y1 - y0 + 1,
+            width,
+            data,
+        );
+        return;
+    }
+    let (x0, x1) = (x0.max(0), x1.min(width - 1));
+    let (y0, y1) = (y0.max(0), y1.min(height - 1));
     if x0 > x1 || y0 > y1 {
         return;
     }
@@ -502,6 +584,46 @@ fn fill_triangle(
         row[0] += step_y[0];
         row[1] += step_y[1];
         row[2] += step_y[2];
+    }
+}
+
+/// The narrow-triangle path of [`fill_triangle`]: `v` is the counter-clockwise triangle `[ax, ay,
+/// bx, by, cx, cy]`, drawn as `rows` rows of 4 pixel centres from `(x0, y0)`, all inside the image.
+#[inline(always)]
+fn fill_narrow(v: [i32; 6], x0: i64, y0: i64, rows: i64, width: i64, data: &mut [u8]) {
+    let [ax, ay, bx, by, cx, cy] = v;
+    let (px0, py0) = ((x0 as i32) << SUB_BITS, (y0 as i32) << SUB_BITS);
+    let edges = [(bx, by, cx, cy), (cx, cy, ax, ay), (ax, ay, bx, by)];
+    // Edge k at the 4 centres of the current row, and its step to the next row.
+    let mut e = [[0i32; 4]; 3];
+    let mut step_y = [0i32; 3];
+    for (k, &(fx, fy, tx, ty)) in edges.iter().enumerate() {
+        let (dx, dy) = (tx - fx, ty - fy);
+        let bias = if dy > 0 || (dy == 0 && dx < 0) { 0 } else { -1 };
+        let start = dx * (py0 - fy) - dy * (px0 - fx) + bias;
+        let step_x = -dy << SUB_BITS;
+        e[k] = [
+            start,
+            start + step_x,
+            start + 2 * step_x,
+            start + 3 * step_x,
+        ];
+        step_y[k] = dx << SUB_BITS;
+    }
+    let mut at = (y0 * width + x0) as usize;
+    for _ in 0..rows {
+        let mut bits = [0u8; 4];
+        for (i, b) in bits.iter_mut().enumerate() {
+            *b = u8::from((e[0][i] | e[1][i] | e[2][i]) >= 0);
+        }
+        let px: &mut [u8; 4] = (&mut data[at..at + 4]).try_into().expect("4 bytes");
+        *px = (u32::from_le_bytes(*px) | u32::from_le_bytes(bits)).to_le_bytes();
+        for (ek, &sk) in e.iter_mut().zip(&step_y) {
+            for v in ek {
+                *v += sk;
+            }
+        }
+        at += width as usize;
     }
 }
 
@@ -576,7 +698,16 @@ fn fill_mesh(
 ) -> Result<(), VisionError> {
     out.reset(cam.width, cam.height);
     let data = &mut out.data;
-    with_projected(cam, vertices, |verts| {
+    SNAPPED.with_borrow_mut(|verts| {
+        let proj = Projector::new(cam);
+        verts.clear();
+        let chunks = vertices.chunks_exact(8);
+        let rest = chunks.remainder();
+        for chunk in chunks {
+            let chunk: &[Point3<f64>; 8] = chunk.try_into().expect("8 vertices");
+            verts.extend(proj.snapped_lanes(chunk));
+        }
+        verts.extend(rest.iter().map(|p| proj.snapped(p)));
         let (w, h) = (i64::from(cam.width), i64::from(cam.height));
         for (fi, f) in faces.iter().enumerate() {
             let (Some(&a), Some(&b), Some(&c)) =
@@ -584,7 +715,7 @@ fn fill_mesh(
             else {
                 return Err(face_index_error(fi, f, verts.len()));
             };
-            if a.valid() && b.valid() && c.valid() {
+            if a[0] != INVALID && b[0] != INVALID && c[0] != INVALID {
                 fill_triangle(a, b, c, w, h, cull, data);
             }
         }
