@@ -170,6 +170,12 @@ fn closed_meshes_have_no_cracks_and_no_double_cover_in_random_views() {
         silhouette_into(&cam, v, f, &mut both).unwrap();
         closed_silhouette_into(&cam, v, f, &mut one).unwrap();
         assert_eq!(both, one, "view {view}: the closed-mesh silhouette differs");
+        // And both agree with the reference coverage (which uses no fast path) pixel for pixel.
+        let reference: Vec<u8> = front.iter().map(|&n| u8::from(n > 0)).collect();
+        assert!(
+            one.data() == &reference[..],
+            "view {view}: the fast fill differs from the reference coverage"
+        );
         for (i, (&nf, &nb)) in front.iter().zip(&back).enumerate() {
             assert_eq!(
                 nf, nb,
