@@ -335,8 +335,9 @@ fn sample(motion: &Motion, layout: &Layout) -> Result<Samples, NotateError> {
     };
     let mut p = Vec::with_capacity(n);
     let mut conf = Vec::with_capacity(n);
+    let (mut fk, mut w) = (Vec::new(), Vec::new());
     for f in 0..n {
-        let w = motion.world_positions(f)?;
+        motion.world_positions_into(f, &mut fk, &mut w)?;
         let mut row = [Vector3::repeat(f64::NAN); JOINTS.len()];
         let mut crow = [1.0; JOINTS.len()];
         for (s, idx) in layout.index.iter().enumerate() {

@@ -133,11 +133,40 @@ impl Motion {
 
     /// Global positions of every joint in frame `f`, in the Orchesis world (Z up, metres).
     pub fn world_positions(&self, f: usize) -> Result<Vec<Vector3<f64>>, MotionError> {
-        Ok(self
-            .source_positions(f)?
-            .iter()
-            .map(|p| self.source.to_world(p))
-            .collect())
+        let mut out = Vec::with_capacity(self.skeleton.len());
+        self.world_positions_into(f, &mut Vec::new(), &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Motion::world_positions`] into buffers the caller reuses across frames: `fk` holds the
+    /// joint transforms of channel data, `out` receives the positions.
+    pub fn world_positions_into(
+        &self,
+        f: usize,
+        fk: &mut Vec<Isometry3<f64>>,
+        out: &mut Vec<Vector3<f64>>,
+    ) -> Result<(), MotionError> {
+        let frames = self.frame_count();
+        if f >= frames {
+            return Err(MotionError::FrameOutOfRange { frame: f, frames });
+        }
+        // The same arithmetic as `SourceFrame::to_world`, point by point, so results stay bit-identical.
+        let rot = self.source.axes.world_from_source();
+        let s = self.source.metres_per_unit;
+        out.clear();
+        match &self.data {
+            MotionData::Channels { values } => {
+                let n = self.skeleton.channel_count();
+                self.skeleton
+                    .forward_kinematics_into(&values[f * n..(f + 1) * n], fk);
+                out.extend(fk.iter().map(|g| rot * g.translation.vector * s));
+            }
+            MotionData::Positions { positions, .. } => {
+                let n = self.skeleton.len();
+                out.extend(positions[f * n..(f + 1) * n].iter().map(|p| rot * p * s));
+            }
+        }
+        Ok(())
     }
 
     /// Per-joint transforms of frame `f` relative to the parent joint (the world for roots), with

@@ -220,7 +220,18 @@ impl Skeleton {
     /// If `frame` holds fewer than [`Skeleton::channel_count`] values (a caller bug; [`crate::Motion`]
     /// checks shapes on construction).
     pub fn forward_kinematics(&self, frame: &[f64]) -> Vec<Isometry3<f64>> {
-        let mut out: Vec<Isometry3<f64>> = Vec::with_capacity(self.joints.len());
+        let mut out = Vec::with_capacity(self.joints.len());
+        self.forward_kinematics_into(frame, &mut out);
+        out
+    }
+
+    /// [`Skeleton::forward_kinematics`] into a buffer the caller reuses across frames (long takes
+    /// are notated and exported frame by frame; one allocation per frame showed in profiles).
+    ///
+    /// # Panics
+    /// As [`Skeleton::forward_kinematics`].
+    pub fn forward_kinematics_into(&self, frame: &[f64], out: &mut Vec<Isometry3<f64>>) {
+        out.clear();
         for (j, joint) in self.joints.iter().enumerate() {
             let local = self.local_transform(j, frame);
             let global = match joint.parent {
@@ -229,7 +240,6 @@ impl Skeleton {
             };
             out.push(global);
         }
-        out
     }
 
     /// Rest-pose global positions (all channels zero except that position channels keep the offset).
