@@ -753,16 +753,29 @@ fn gaussian(window: usize, sigma: f64) -> Vec<f64> {
 /// Convolves a trajectory with `kernel`, repeating the first and last sample beyond the ends (as
 /// LabanotationSuite pads).
 fn smooth(xs: &[Vector3<f64>], kernel: &[f64]) -> Vec<Vector3<f64>> {
-    let n = xs.len() as i64;
-    let half = (kernel.len() / 2) as i64;
+    let n = xs.len();
+    let half = kernel.len() / 2;
+    // Away from the ends the window is a plain slice; the ends repeat the first and last sample.
+    // Both sum the taps in the same order, so the result does not depend on which path a frame took
+    // (the clamped index per tap was a tenth of notation time at 120 fps).
+    let edge = |i: usize| -> Vector3<f64> {
+        kernel
+            .iter()
+            .enumerate()
+            .map(|(j, w)| xs[(i + j).saturating_sub(half).min(n - 1)] * *w)
+            .sum()
+    };
     (0..n)
-        .map(|i| {
-            kernel
-                .iter()
-                .enumerate()
-                .map(|(j, w)| xs[(i + j as i64 - half).clamp(0, n - 1) as usize] * *w)
-                .sum()
-        })
+        .map(
+            |i| match (i.checked_sub(half), i + kernel.len() - half <= n) {
+                (Some(start), true) => xs[start..start + kernel.len()]
+                    .iter()
+                    .zip(kernel)
+                    .map(|(x, w)| x * *w)
+                    .sum(),
+                _ => edge(i),
+            },
+        )
         .collect()
 }
 
