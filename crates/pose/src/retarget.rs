@@ -7,7 +7,10 @@
 //! chest are oriented from the hip and shoulder lines, the chest's turn shared over the three spine
 //! joints. Twist about a limb's own axis is not observable from joint centres and is left at zero.
 
-use motion::{CanonicalJoint as C, JointNaming, Motion, MotionData, SourceFrame, canonical_joints};
+use motion::{
+    CanonicalJoint as C, HUMANEVA_15, JointNaming, Motion, MotionData, SourceFrame,
+    canonical_joints,
+};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use crate::phrases::euler_zxy_deg;
@@ -27,23 +30,9 @@ pub enum RetargetError {
     Proportions(String),
 }
 
-/// Canonical joints the retarget needs, and where the body skeleton keeps each.
-const NEEDED: [C; 14] = [
-    C::Pelvis,
-    C::LeftHip,
-    C::LeftKnee,
-    C::LeftAnkle,
-    C::RightHip,
-    C::RightKnee,
-    C::RightAnkle,
-    C::LeftShoulder,
-    C::LeftElbow,
-    C::LeftWrist,
-    C::RightShoulder,
-    C::RightElbow,
-    C::RightWrist,
-    C::Neck,
-];
+/// Canonical joints the retarget needs: the HumanEva joints but the head top (which only refines
+/// the head when present).
+const NEEDED: &[C] = HUMANEVA_15.split_at(14).0;
 
 /// Retargets `source` onto a body with proportions measured from it; returns both.
 pub fn retarget(source: &Motion) -> Result<(Proportions, Motion), RetargetError> {
@@ -213,7 +202,7 @@ fn frame_channels(
     let (lhip, rhip) = (p(C::LeftHip)?, p(C::RightHip)?);
     let (lsh, rsh) = (p(C::LeftShoulder)?, p(C::RightShoulder)?);
     let neck = p(C::Neck)?;
-    for c in NEEDED {
+    for &c in NEEDED {
         p(c)?;
     }
     let joints = skeleton.joints();

@@ -420,36 +420,56 @@ impl<'a> Remesher<'a> {
     /// onto the surface; a move that would fold a triangle is not taken.
     fn relax(&mut self, min_deg: f64) {
         for v in 0..self.pos.len() {
-            if !self.vertex_alive[v] {
+            let Some((p, n_p)) = self.relaxed(v) else {
                 continue;
-            }
-            let ring = self.neighbours(v);
-            if ring.is_empty() {
-                continue;
-            }
-            let centroid: Vector3<f64> = ring
-                .iter()
-                .map(|&u| self.pos[u].coords)
-                .sum::<Vector3<f64>>()
-                / ring.len() as f64;
-            let n = self.normal[v];
-            let step = centroid - self.pos[v].coords;
-            let tangential = step - n * n.dot(&step);
-            let p = self.shape.project(&(self.pos[v] + tangential));
-            let n_p = self.unit_normal(&p);
-            let ok = self.vf[v].iter().all(|&f| {
-                let t = self.faces[f];
-                let q = t.map(|u| if u == v { &p } else { &self.pos[u] });
-                let r: Vector3<f64> = t
-                    .iter()
-                    .map(|&u| if u == v { n_p } else { self.normal[u] })
-                    .sum();
-                Self::triangle_ok(q, &r, min_deg)
-            });
-            if ok {
+            };
+            if self.move_keeps_angles(v, &p, n_p, min_deg) {
                 self.set_pos(v, p);
             }
         }
+    }
+
+    /// Where tangential relaxation would take live vertex `v` (its ring's centroid, the normal
+    /// component removed, projected onto the surface), with the surface normal there; `None` for
+    /// a dead or isolated vertex.
+    fn relaxed(&self, v: usize) -> Option<(Point3<f64>, Vector3<f64>)> {
+        if !self.vertex_alive[v] {
+            return None;
+        }
+        let ring = self.neighbours(v);
+        if ring.is_empty() {
+            return None;
+        }
+        let centroid: Vector3<f64> = ring
+            .iter()
+            .map(|&u| self.pos[u].coords)
+            .sum::<Vector3<f64>>()
+            / ring.len() as f64;
+        let n = self.normal[v];
+        let step = centroid - self.pos[v].coords;
+        let tangential = step - n * n.dot(&step);
+        let p = self.shape.project(&(self.pos[v] + tangential));
+        Some((p, self.unit_normal(&p)))
+    }
+
+    /// Whether moving `v` to `p` (normal `n_p`) keeps every triangle around it unfolded with no
+    /// angle under `min_deg`.
+    fn move_keeps_angles(
+        &self,
+        v: usize,
+        p: &Point3<f64>,
+        n_p: Vector3<f64>,
+        min_deg: f64,
+    ) -> bool {
+        self.vf[v].iter().all(|&f| {
+            let t = self.faces[f];
+            let q = t.map(|u| if u == v { p } else { &self.pos[u] });
+            let r: Vector3<f64> = t
+                .iter()
+                .map(|&u| if u == v { n_p } else { self.normal[u] })
+                .sum();
+            Self::triangle_ok(q, &r, min_deg)
+        })
     }
 
     /// The main remeshing loop.
@@ -533,34 +553,14 @@ impl<'a> Remesher<'a> {
         // Last resort: smooth the triangle's corners, each move accepted only if it keeps every
         // triangle around it at least as good as this one.
         for v in t {
-            let ring = self.neighbours(v);
-            if ring.is_empty() || !self.vertex_alive[v] {
+            let Some((p, n_p)) = self.relaxed(v) else {
                 continue;
-            }
-            let centroid: Vector3<f64> = ring
-                .iter()
-                .map(|&u| self.pos[u].coords)
-                .sum::<Vector3<f64>>()
-                / ring.len() as f64;
-            let n = self.normal[v];
-            let step = centroid - self.pos[v].coords;
-            let p = self
-                .shape
-                .project(&(self.pos[v] + (step - n * n.dot(&step))));
-            let n_p = self.unit_normal(&p);
+            };
             let worst_before = self.vf[v]
                 .iter()
                 .map(|&g| self.face_min_angle(g))
                 .fold(f64::INFINITY, f64::min);
-            let ok = self.vf[v].iter().all(|&g| {
-                let tg = self.faces[g];
-                let q = tg.map(|u| if u == v { &p } else { &self.pos[u] });
-                let r: Vector3<f64> = tg
-                    .iter()
-                    .map(|&u| if u == v { n_p } else { self.normal[u] })
-                    .sum();
-                Self::triangle_ok(q, &r, worst_before.min(min_deg) + 1e-9)
-            });
+            let ok = self.move_keeps_angles(v, &p, n_p, worst_before.min(min_deg) + 1e-9);
             if ok {
                 self.set_pos(v, p);
             }
