@@ -1,6 +1,6 @@
 //! The crate's one error type; every variant carries what went wrong and where.
 
-/// Errors from encoding, muxing, demuxing and decoding.
+/// Errors from encoding, muxing, demuxing and decoding, and from opening a camera's frames.
 #[derive(Debug, thiserror::Error)]
 pub enum MediaError {
     /// Reading or writing the underlying stream failed.
@@ -38,6 +38,77 @@ pub enum MediaError {
     #[error("H.264 encoder failed: {what}")]
     Encoder {
         /// OpenH264's message or what the wrapper found wrong in its output.
+        what: String,
+    },
+
+    /// The path given for a camera's frames does not exist.
+    #[error("{}: no such file or directory", path.display())]
+    NotFound {
+        /// The path as given.
+        path: std::path::PathBuf,
+    },
+
+    /// Reading a named file, directory or program output failed.
+    #[error("reading {}: {source}", path.display())]
+    File {
+        /// The file or directory that could not be read.
+        path: std::path::PathBuf,
+        /// What the operating system said.
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// A directory or archive that holds no PNG or JPEG frame.
+    #[error("{}: no PNG or JPEG frames in it (frames are *.png, *.jpg or *.jpeg files)", path.display())]
+    NoFrames {
+        /// The directory or archive.
+        path: std::path::PathBuf,
+    },
+
+    /// One image of a sequence does not decode.
+    #[error("frame `{file}`: {what}")]
+    Image {
+        /// The image's path, or `entry in archive` for an archive member.
+        file: String,
+        /// What the decoder said.
+        what: String,
+    },
+
+    /// One image of a sequence differs in size from the first.
+    #[error(
+        "frame `{file}` is {width}x{height} but the first frame `{first}` is \
+         {first_width}x{first_height}: every frame of one camera must have the same size"
+    )]
+    FrameSize {
+        /// The odd image, named as in [`MediaError::Image`].
+        file: String,
+        /// Its width in pixels.
+        width: u32,
+        /// Its height in pixels.
+        height: u32,
+        /// The first image of the sequence.
+        first: String,
+        /// The first image's width in pixels.
+        first_width: u32,
+        /// The first image's height in pixels.
+        first_height: u32,
+    },
+
+    /// A zip or tar archive that cannot be read, or whose layout is not one camera's frames.
+    #[error("archive {}: {what}", path.display())]
+    Archive {
+        /// The archive file.
+        path: std::path::PathBuf,
+        /// What was wrong.
+        what: String,
+    },
+
+    /// ffmpeg or ffprobe ran but failed, or its output disagrees with itself.
+    #[error("{}: {what}", program.display())]
+    Ffmpeg {
+        /// The program that failed.
+        program: std::path::PathBuf,
+        /// Its exit status and error output, or what was wrong with its output.
         what: String,
     },
 }
