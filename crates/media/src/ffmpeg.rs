@@ -1,5 +1,5 @@
 //! Video that OpenH264 cannot decode, read through an external ffmpeg: ffprobe lists the first
-//! video stream's size and packet timestamps without decoding, then `ffmpeg ... -f rawvideo
+//! video stream's (cover art aside) size and packet timestamps without decoding, then `ffmpeg ... -f rawvideo
 //! -pix_fmt rgb24 -` streams the decoded frames through a pipe. Owns finding the programs,
 //! parsing their output and the child process; links no part of ffmpeg.
 
@@ -155,7 +155,8 @@ struct Probe {
 
 fn run_ffprobe(tools: &Tools, path: &Path) -> Result<Probe> {
     let output = Command::new(&tools.ffprobe)
-        .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
+        // `V` rather than `v`: video streams that are not attached pictures (cover art).
+        .args(["-v", "error", "-select_streams", "V:0", "-show_entries"])
         .arg("stream=codec_name,width,height,time_base:packet=pts,dts,flags")
         .args(["-of", "flat"])
         .arg(file_url(path))
@@ -371,7 +372,7 @@ impl FfmpegSource {
             // ffprobe's width and height give.
             .args(["-nostdin", "-v", "error", "-noautorotate", "-i"])
             .arg(file_url(path))
-            .args(["-map", "0:v:0", sync, "passthrough"])
+            .args(["-map", "0:V:0", sync, "passthrough"])
             .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
             .stdin(Stdio::null())
             .stdout(Stdio::piped())

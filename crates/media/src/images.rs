@@ -48,7 +48,11 @@ pub(crate) fn is_image_extension(ext: &str) -> bool {
 /// Whether a `/`-separated name is a frame: an image extension, and no hidden component
 /// (`.DS_Store`, the `__MACOSX/._frame_1.png` resource forks macOS puts in zips).
 fn is_frame_name(name: &str) -> bool {
-    let mut parts = name.split('/').filter(|p| !p.is_empty()).peekable();
+    // `.` components come from archives made with `tar -C dir .` and are not hidden.
+    let mut parts = name
+        .split('/')
+        .filter(|p| !p.is_empty() && *p != ".")
+        .peekable();
     let mut last = "";
     while let Some(part) = parts.next() {
         if part.starts_with('.') || part == "__MACOSX" {
@@ -607,6 +611,7 @@ mod tests {
         assert!(is_frame_name("frame_1.png"));
         assert!(is_frame_name("cam0/frame_1.JPG"));
         assert!(is_frame_name("cam0/frame_1.jpeg"));
+        assert!(is_frame_name("./frame_1.png"));
         assert!(!is_frame_name("notes.txt"));
         assert!(!is_frame_name("cam0/"));
         assert!(!is_frame_name(".png"));

@@ -286,7 +286,9 @@ fn write_zip(path: &Path, files: &[(String, Vec<u8>)], method: zip::CompressionM
     zip.finish().unwrap();
 }
 
-fn tar_bytes(files: &[(String, Vec<u8>)]) -> Vec<u8> {
+/// A tar of the frames under `prefix` (`cam0/`, or `./` as `tar -C cam0 .` writes), plus a
+/// text file.
+fn tar_bytes(files: &[(String, Vec<u8>)], prefix: &str) -> Vec<u8> {
     let mut builder = tar::Builder::new(Vec::new());
     for (name, bytes) in files {
         let mut header = tar::Header::new_gnu();
@@ -294,14 +296,14 @@ fn tar_bytes(files: &[(String, Vec<u8>)]) -> Vec<u8> {
         header.set_mode(0o644);
         header.set_cksum();
         builder
-            .append_data(&mut header, format!("cam0/{name}"), bytes.as_slice())
+            .append_data(&mut header, format!("{prefix}{name}"), bytes.as_slice())
             .unwrap();
     }
     let mut header = tar::Header::new_gnu();
     header.set_size(3);
     header.set_cksum();
     builder
-        .append_data(&mut header, "cam0/notes.txt", &b"abc"[..])
+        .append_data(&mut header, format!("{prefix}notes.txt"), &b"abc"[..])
         .unwrap();
     builder.into_inner().unwrap()
 }
@@ -318,13 +320,13 @@ fn archives_give_the_same_frames_as_the_directory() {
     let deflated = root.path().join("cam0-deflated.ZIP");
     write_zip(&deflated, &files, zip::CompressionMethod::Deflated);
     let tar = root.path().join("cam0.tar");
-    fs::write(&tar, tar_bytes(&files)).unwrap();
+    fs::write(&tar, tar_bytes(&files, "cam0/")).unwrap();
     let tar_gz = root.path().join("cam0.tar.gz");
     let tgz = root.path().join("cam0.tgz");
-    for path in [&tar_gz, &tgz] {
+    for (path, prefix) in [(&tar_gz, "cam0/"), (&tgz, "./")] {
         use std::io::Write;
         let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-        gz.write_all(&tar_bytes(&files)).unwrap();
+        gz.write_all(&tar_bytes(&files, prefix)).unwrap();
         fs::write(path, gz.finish().unwrap()).unwrap();
     }
 
@@ -360,7 +362,7 @@ fn broken_archives_are_clear_errors() {
 
     // A tar cut inside the fourth frame's data (each member is a 512-byte header and one
     // 512-byte block of data here): found when listing, before any frame is decoded.
-    let bytes = tar_bytes(&files);
+    let bytes = tar_bytes(&files, "cam0/");
     let cut = root.path().join("cut.tar");
     fs::write(&cut, &bytes[..3 * 1024 + 512 + 100]).unwrap();
     for err in [
@@ -614,6 +616,7 @@ fn ffmpeg_path_reads_frames_through_the_pipe() {
     for expected in [
         "-noautorotate",
         input.as_str(),
+        "0:V:0",
         "-fps_mode",
         "passthrough",
         "rawvideo",
@@ -627,6 +630,7 @@ fn ffmpeg_path_reads_frames_through_the_pipe() {
     }
     let probe_args = fs::read_to_string(bin.join("probe-args.txt")).unwrap();
     assert!(probe_args.lines().any(|l| l == input), "{probe_args}");
+    assert!(probe_args.lines().any(|l| l == "V:0"), "{probe_args}");
 
     // ffmpeg failing part-way: the frames before come back, then its message.
     fs::write(bin.join("frames.rgb"), raw[0].as_slice()).unwrap();
