@@ -117,7 +117,10 @@ pub fn open_source(path: &Path, opts: &SourceOptions) -> Result<Box<dyn FrameSou
             Ok(Box::new(images::ImageSequence::open(path, store, fps)?))
         }
         Route::Mp4 => match open_mp4(path)? {
-            Ok(reader) => Ok(Box::new(Mp4Source { reader })),
+            Ok(reader) => Ok(Box::new(Mp4Source {
+                path: path.to_path_buf(),
+                reader,
+            })),
             Err(fourcc) => Ok(Box::new(ffmpeg::FfmpegSource::open(
                 path,
                 Origin::Mp4Codec(&fourcc),
@@ -273,6 +276,7 @@ fn in_file(path: &Path, e: MediaError) -> MediaError {
 
 /// An H.264 MP4 decoded by [`Mp4H264Reader`].
 struct Mp4Source {
+    path: PathBuf,
     reader: Mp4H264Reader<BufReader<File>>,
 }
 
@@ -294,7 +298,11 @@ impl FrameSource for Mp4Source {
     }
     fn next_frame(&mut self) -> Result<Option<VideoFrame>> {
         let (width, height) = (self.reader.width(), self.reader.height());
-        Ok(self.reader.next_frame()?.map(|f| VideoFrame {
+        let frame = self
+            .reader
+            .next_frame()
+            .map_err(|e| in_file(&self.path, e))?;
+        Ok(frame.map(|f| VideoFrame {
             index: f.index,
             pts_secs: f.pts_secs,
             width,
