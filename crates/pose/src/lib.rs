@@ -6,6 +6,7 @@
 //! metres; the body faces −Y in its rest pose, so its left is +X.
 
 pub mod body;
+pub mod estimate;
 pub mod eval;
 pub mod phrases;
 pub mod retarget;

@@ -7,7 +7,7 @@
 
 mod fit;
 mod limits;
-mod mesher;
+pub(crate) mod mesher;
 mod proxy;
 mod remesh;
 mod shape;

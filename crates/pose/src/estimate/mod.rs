@@ -1,0 +1,417 @@
+//! Markerless multi-view pose estimation: the body model fitted to each frame's observations by an
+//! annealed particle filter, frame after frame.
+//!
+//! - [`params`]: the 30-parameter search space and its body parts;
+//! - [`cost`]: the cost `D = a1·D_sil + a2·D_edge + a3·D_topo + a4·D_kp` of a hypothesis;
+//! - [`topo`]: the heat-diffusion topology term and its per-body and per-frame data;
+//! - [`apf`]: one annealing run (the classic filter's layer loop, with KLD-sampling and early stop);
+//! - this module: the tracker — initialisation, the temporal prior, the hierarchical (adaptive) or
+//!   all-at-once (classic) search per frame, loss detection and re-initialisation, confidence.
+//!
+//! Pure compute: observations in, channel frames out; reading takes is the caller's business.
+//! Deterministic for a given seed (parallel evaluation changes no result: particles are drawn on
+//! one thread, only their costs are computed in parallel).
+
+pub mod apf;
+pub mod cost;
+pub mod params;
+pub mod topo;
+
+use geometry::rng::SplitMix64;
+use nalgebra::{Point2, Point3, Vector3};
+
+use crate::body::BodyModel;
+use crate::skeleton::joint as J;
+use apf::{Anneal, Kld, anneal};
+use cost::{CostWeights, FrameCost, Scratch, Terms, View, ViewObservation};
+use params::{Part, Space};
+use topo::{TopoFrame, TopoModel};
+
+/// How the tracker searches.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TrackerOptions {
+    /// Seed of every random draw.
+    pub seed: u64,
+    /// Adaptive search (hierarchical parts, KLD-sampled particle counts, early stop); off gives the
+    /// classic fixed annealed particle filter over every parameter at once.
+    pub adaptive: bool,
+    /// Cost term weights.
+    pub weights: CostWeights,
+    /// The classic filter's particles per layer.
+    pub fixed_particles: usize,
+    /// The classic filter's layers.
+    pub fixed_layers: usize,
+    /// The adaptive filter's first-layer particles per part.
+    pub part_particles: usize,
+    /// The adaptive filter's most layers per part.
+    pub part_layers: usize,
+    /// Survival rate α.
+    pub alpha: f64,
+    /// Silhouette term above which a frame counts as lost and the tracker re-initialises.
+    pub lost_silhouette: f64,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        TrackerOptions {
+            seed: 1,
+            adaptive: true,
+            weights: CostWeights::default(),
+            fixed_particles: 300,
+            fixed_layers: 10,
+            part_particles: 40,
+            part_layers: 6,
+            alpha: 0.5,
+            lost_silhouette: 0.30,
+        }
+    }
+}
+
+/// What the tracker reports for one frame.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FrameEstimate {
+    /// Channel frame of the body skeleton.
+    pub channels: Vec<f64>,
+    /// Per joint of the body skeleton, confidence in 0–1.
+    pub confidence: Vec<f64>,
+    /// Cost evaluations spent on this frame.
+    pub evaluations: usize,
+    /// The terms at the estimate.
+    pub terms: Terms,
+    /// The weighted cost at the estimate.
+    pub cost: f64,
+    /// Whether the frame was (re-)initialised rather than tracked from the last.
+    pub initialised: bool,
+}
+
+/// The tracker over one take.
+#[derive(Debug)]
+pub struct Tracker {
+    body: BodyModel,
+    views: Vec<View>,
+    space: Space,
+    options: TrackerOptions,
+    topo: Option<TopoModel>,
+    rng: SplitMix64,
+    /// Parameters of the last two frames (most recent last).
+    history: Vec<Vec<f64>>,
+}
+
+impl Tracker {
+    /// A tracker of `body` seen by `cameras` (already at the working resolution of the
+    /// observations). Computes the body's heat-diffusion data when the topology term is weighted.
+    pub fn new(
+        body: BodyModel,
+        cameras: Vec<vision::Camera>,
+        options: TrackerOptions,
+    ) -> Result<Tracker, geometry::GeometryError> {
+        let topo = if options.weights.topology > 0.0 {
+            Some(TopoModel::new(&body)?)
+        } else {
+            None
+        };
+        Ok(Tracker {
+            space: Space::new(&body),
+            views: cameras.into_iter().map(View::new).collect(),
+            rng: SplitMix64::new(options.seed ^ 0x0E57_1A7E),
+            body,
+            options,
+            topo,
+            history: Vec::new(),
+        })
+    }
+
+    /// The body being tracked.
+    pub fn body(&self) -> &BodyModel {
+        &self.body
+    }
+
+    /// The cameras at working resolution.
+    pub fn cameras(&self) -> Vec<&vision::Camera> {
+        self.views.iter().map(|v| &v.camera).collect()
+    }
+
+    /// The search space.
+    pub fn space(&self) -> &Space {
+        &self.space
+    }
+
+    /// Estimates the next frame from its observations (one per camera, in camera order) and,
+    /// when the topology term is on, the frame's shape.
+    pub fn track(
+        &mut self,
+        observations: &[ViewObservation],
+        shape: Option<&TopoFrame>,
+    ) -> FrameEstimate {
+        let cost = FrameCost {
+            body: &self.body,
+            views: &self.views,
+            observations,
+            weights: self.options.weights,
+            topology: self.topo.as_ref().zip(shape),
+        };
+        let mut evaluations = 0;
+        let mut initialised = false;
+        // The generator is taken out for the frame, so that the searches can borrow `self`.
+        let mut rng = self.rng.clone();
+        let (mut x, mut c) = match self.history.last() {
+            None => {
+                initialised = true;
+                self.initialise(&cost, &mut rng, &mut evaluations)
+            }
+            Some(last) => {
+                let _ = last;
+                let predicted = self.predict();
+                self.search(&cost, &predicted, 1.0, self.options.adaptive, &mut rng, &mut evaluations)
+            }
+        };
+        let mut terms = terms_of(&self.space, &cost, &x);
+        if !initialised && terms.silhouette > self.options.lost_silhouette {
+            // Lost: search again from the observations alone, and keep whichever is better.
+            let (y, cy) = self.initialise(&cost, &mut rng, &mut evaluations);
+            if cy < c {
+                (x, c) = (y, cy);
+                terms = terms_of(&self.space, &cost, &x);
+                initialised = true;
+            }
+        }
+        self.rng = rng;
+        let confidence = self.confidence(&terms);
+        self.history.push(x.clone());
+        if self.history.len() > 2 {
+            self.history.remove(0);
+        }
+        let mut channels = Vec::new();
+        self.space.to_frame(&x, &mut channels);
+        FrameEstimate {
+            channels,
+            confidence,
+            evaluations,
+            terms,
+            cost: c,
+            initialised,
+        }
+    }
+
+    /// The temporal prior: constant velocity, damped.
+    fn predict(&self) -> Vec<f64> {
+        let last = &self.history[self.history.len() - 1];
+        let mut x = last.clone();
+        if self.history.len() >= 2 {
+            let prev = &self.history[self.history.len() - 2];
+            for (i, v) in x.iter_mut().enumerate() {
+                *v += 0.5 * (last[i] - prev[i]);
+            }
+        }
+        self.space.clamp(&mut x);
+        x
+    }
+
+    /// One frame's search from `start`, with the first diffusion scaled by `scale`.
+    fn search(
+        &self,
+        cost: &FrameCost<'_>,
+        start: &[f64],
+        scale: f64,
+        adaptive: bool,
+        rng: &mut SplitMix64,
+        evaluations: &mut usize,
+    ) -> (Vec<f64>, f64) {
+        let space = &self.space;
+        let sigma_of = |dims: &[usize], s: f64| -> Vec<f64> {
+            dims.iter().map(|&d| space.dofs()[d].sigma * s).collect()
+        };
+        let no_key = |_: &[f64]| Vec::new();
+        if !adaptive {
+            let dims: Vec<usize> = (0..space.len()).collect();
+            let sigma = sigma_of(&dims, scale);
+            let floor = sigma_of(&dims, 0.02);
+            let shape = Anneal {
+                particles: self.options.fixed_particles,
+                layers: self.options.fixed_layers,
+                alpha: self.options.alpha,
+                min_improvement: None,
+                kld: None,
+            };
+            let r = anneal(
+                space, cost, start, &dims, &sigma, &floor, &shape, rng, &no_key,
+            );
+            *evaluations += r.evaluations;
+            return (r.best, r.best_cost);
+        }
+        let mut x = start.to_vec();
+        let mut c = f64::INFINITY;
+        let sk = self.body.skeleton();
+        for part in Part::ALL {
+            let dims = space.of_part(part);
+            let sigma = sigma_of(&dims, scale);
+            let floor = sigma_of(&dims, 0.02);
+            let end = part.end_joint();
+            let kld = Kld {
+                epsilon: 0.05,
+                z: 2.33,
+                n_min: self.options.part_particles / 2,
+                n_max: self.options.part_particles * 3,
+                bin_m: 0.05,
+            };
+            let key = |p: &[f64]| {
+                let mut s = Scratch::default();
+                space.to_frame(p, &mut s.frame);
+                sk.forward_kinematics_into(&s.frame, &mut s.fk);
+                let e = s.fk[end].translation.vector;
+                let r = s.fk[J::HIPS].translation.vector;
+                [e.x, e.y, e.z, r.x, r.y, r.z]
+                    .iter()
+                    .map(|v| (v / kld.bin_m).floor() as i64)
+                    .collect()
+            };
+            let shape = Anneal {
+                particles: self.options.part_particles,
+                layers: self.options.part_layers,
+                alpha: self.options.alpha,
+                min_improvement: Some(0.005),
+                kld: Some(kld),
+            };
+            let r = anneal(
+                space, cost, &x, &dims, &sigma, &floor, &shape, rng, &key,
+            );
+            *evaluations += r.evaluations;
+            x = r.best;
+            c = r.best_cost;
+        }
+        (x, c)
+    }
+
+    /// Finds the body from the observations alone: its position from the silhouettes' centroid
+    /// rays, its facing by trying eight directions, each refined by a wide search.
+    fn initialise(
+        &self,
+        cost: &FrameCost<'_>,
+        rng: &mut SplitMix64,
+        evaluations: &mut usize,
+    ) -> (Vec<f64>, f64) {
+        let centre = silhouette_centre(&self.views, cost.observations);
+        let rest = self.body.skeleton().rest_positions()[J::HIPS];
+        let dofs = self.space.dofs();
+        let idx = |name: &str| dofs.iter().position(|d| d.name == name);
+        let mut base = self.space.rest();
+        if let Some(c) = centre {
+            base[0] = c.x - rest.x;
+            base[1] = c.y - rest.y;
+        }
+        // Arms hanging, the way most phrases start and end.
+        if let Some(i) = idx("left_shoulder.y") {
+            base[i] = 80.0;
+        }
+        if let Some(i) = idx("right_shoulder.y") {
+            base[i] = -80.0;
+        }
+        let yaw = idx("root.rz").unwrap_or(3);
+        let mut best: (Vec<f64>, f64) = (base.clone(), f64::INFINITY);
+        for k in 0..8 {
+            let mut x = base.clone();
+            x[yaw] = k as f64 * 45.0;
+            // Every hypothesis gets the adaptive search, twice, at three times the tracking step:
+            // initialisation is not what the classic-vs-adaptive comparison measures.
+            let (y, _) = self.search(cost, &x, 3.0, true, rng, evaluations);
+            let (y, c) = self.search(cost, &y, 1.0, true, rng, evaluations);
+            if c < best.1 {
+                best = (y, c);
+            }
+        }
+        best
+    }
+
+    /// Per-joint confidence from how well the estimate explains the silhouettes.
+    fn confidence(&self, terms: &Terms) -> Vec<f64> {
+        let fit = (1.0 - terms.silhouette / self.options.lost_silhouette).clamp(0.0, 1.0);
+        vec![fit; self.body.skeleton().joints().len()]
+    }
+}
+
+/// The terms at parameters `x`.
+fn terms_of(space: &Space, cost: &FrameCost<'_>, x: &[f64]) -> Terms {
+    let mut s = Scratch::default();
+    space.to_frame(x, &mut s.frame);
+    cost.terms(&mut s)
+}
+
+/// The point closest (least squares) to every view's ray through its silhouette's centroid.
+fn silhouette_centre(views: &[View], obs: &[ViewObservation]) -> Option<Point3<f64>> {
+    let mut a = nalgebra::Matrix3::<f64>::zeros();
+    let mut b = Vector3::<f64>::zeros();
+    let mut rays = 0;
+    for (v, o) in views.iter().zip(obs) {
+        if o.inside.is_empty() {
+            continue;
+        }
+        let w = v.camera.width as usize;
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for &(i, _) in &o.inside {
+            sx += (i as usize % w) as f64;
+            sy += (i as usize / w) as f64;
+        }
+        let n = o.inside.len() as f64;
+        let (origin, dir) = v.camera.pixel_ray_world(Point2::new(sx / n, sy / n));
+        let d = dir.into_inner();
+        let p = nalgebra::Matrix3::identity() - d * d.transpose();
+        a += p;
+        b += p * origin.coords;
+        rays += 1;
+    }
+    if rays < 2 {
+        return None;
+    }
+    a.try_inverse().map(|inv| Point3::from(inv * b))
+}
+
+#[cfg(test)]
+mod tests;
+
+/// The point closest to every view's ray through its silhouette's centroid (roughly the body's
+/// centre of volume), or None with fewer than two non-empty silhouettes.
+pub fn silhouette_centre_of(
+    cameras: &[vision::Camera],
+    obs: &[ViewObservation],
+) -> Option<Point3<f64>> {
+    let views: Vec<View> = cameras.iter().cloned().map(View::new).collect();
+    silhouette_centre(&views, obs)
+}
+
+/// The performer's height from one frame's silhouettes: in each view, the ray through the top of
+/// the silhouette, where it passes the vertical through the body's centre; the median over views.
+/// Meaningful when the performer stands upright with the arms below the head.
+pub fn silhouette_height(cameras: &[vision::Camera], obs: &[ViewObservation]) -> Option<f64> {
+    let centre = silhouette_centre_of(cameras, obs)?;
+    let mut tops: Vec<f64> = cameras
+        .iter()
+        .zip(obs)
+        .filter_map(|(cam, o)| {
+            let w = cam.width as usize;
+            let top_row = o.inside.iter().map(|&(i, _)| i as usize / w).min()?;
+            let xs: Vec<usize> = o
+                .inside
+                .iter()
+                .map(|&(i, _)| i as usize)
+                .filter(|i| i / w == top_row)
+                .map(|i| i % w)
+                .collect();
+            let x = xs.iter().sum::<usize>() as f64 / xs.len() as f64;
+            // The silhouette's top edge is half a pixel above the top pixel's centre.
+            let (o, d) = cam.pixel_ray_world(Point2::new(x, top_row as f64 - 0.5));
+            let d = d.into_inner();
+            let dxy = nalgebra::Vector2::new(d.x, d.y);
+            if dxy.norm_squared() < 1e-12 {
+                return None;
+            }
+            let rel = nalgebra::Vector2::new(centre.x - o.x, centre.y - o.y);
+            let s = rel.dot(&dxy) / dxy.norm_squared();
+            Some(o.z + s * d.z)
+        })
+        .collect();
+    if tops.is_empty() {
+        return None;
+    }
+    tops.sort_by(f64::total_cmp);
+    Some(tops[tops.len() / 2])
+}

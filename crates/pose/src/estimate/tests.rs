@@ -1,0 +1,158 @@
+//! The tracker against perfect observations of the body it fits: silhouettes and contours of the
+//! skinned mesh (not of the capsule proxy the cost draws), so the terms meet the same model
+//! mismatch as on rendered footage.
+
+use nalgebra::Point3;
+use vision::raster;
+
+use super::cost::{CostWeights, FrameCost, Scratch, View, ViewObservation};
+use super::params::Space;
+use super::topo::{TopoFrame, TopoModel};
+use super::{Tracker, TrackerOptions};
+use crate::Proportions;
+use crate::body::BodyModel;
+use crate::phrases::{Phrase, Variation, phrase_motion};
+
+fn cameras(n: usize, w: u32, h: u32) -> Vec<vision::Camera> {
+    vision::ring(n, 3.6, 1.5, Point3::new(0.0, 0.0, 0.95), w, h, 60.0).unwrap()
+}
+
+/// Silhouette and contour of the skinned mesh in every camera.
+fn observe(body: &BodyModel, cams: &[vision::Camera], frame: &[f64]) -> Vec<ViewObservation> {
+    let fk = body.skeleton().forward_kinematics(frame);
+    let verts = body.skin(&fk);
+    let faces = body.mesh().faces();
+    cams.iter()
+        .map(|c| {
+            let sil = raster::silhouette(c, &verts, faces).unwrap();
+            let edges = raster::contour(c, &verts, faces).unwrap();
+            ViewObservation::new(
+                c.width as usize,
+                c.height as usize,
+                sil.data(),
+                edges.data(),
+                None,
+            )
+            .unwrap()
+        })
+        .collect()
+}
+
+fn mpjpe_mm(body: &BodyModel, a: &[f64], b: &[f64]) -> f64 {
+    let sk = body.skeleton();
+    let (fa, fb) = (sk.forward_kinematics(a), sk.forward_kinematics(b));
+    let idx = motion::humaneva_indices(sk, motion::JointNaming::Lafan1);
+    let joints: Vec<usize> = idx.iter().flatten().copied().collect();
+    joints
+        .iter()
+        .map(|&j| (fa[j].translation.vector - fb[j].translation.vector).norm())
+        .sum::<f64>()
+        / joints.len() as f64
+        * 1000.0
+}
+
+#[test]
+fn each_term_is_lowest_at_the_truth_and_grows_with_the_error() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let motion = phrase_motion(
+        &[Phrase::ArmCircles],
+        &Variation::default(),
+        body.proportions(),
+        30.0,
+        None,
+    );
+    let truth = motion.channels(20).unwrap().to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let views: Vec<View> = cams.iter().cloned().map(View::new).collect();
+    let space = Space::new(&body);
+    let topo_model = TopoModel::new(&body).unwrap();
+    let fk = body.skeleton().forward_kinematics(&truth);
+    let mesh = geometry::TriMesh::new(body.skin(&fk), body.mesh().faces().to_vec()).unwrap();
+    let shape = TopoFrame::from_mesh(&mesh).unwrap();
+    let x0 = space.from_frame(&truth);
+    // Perturb the left shoulder, the left knee and the root, one at a time, by growing amounts.
+    // Silhouettes and edges are tested where a 1-D slice is unambiguous. The topology term compares where samples land on the shape: it answers a limb moved onto
+    // another part of the body or out of the hull (elevation, the root, a bent knee), not a limb
+    // swung through free air, whose samples still land on that limb.
+    for (name, steps, terms) in [
+        ("left_shoulder.z", [0.0, 15.0, 30.0, 60.0], &["silhouette", "edge"][..]),
+        // Lowering the arm past the torso makes the silhouettes overlap again, so only the
+        // topology term must grow all the way (that ambiguity is what it is for).
+        ("left_shoulder.y", [0.0, 15.0, 30.0, 60.0], &["topology"][..]),
+        ("left_knee.x", [0.0, 30.0, 60.0, 90.0], &["silhouette", "edge", "topology"][..]),
+        ("root.px", [0.0, 0.04, 0.1, 0.25], &["silhouette", "edge", "topology"][..]),
+    ] {
+        let d = space.dofs().iter().position(|d| d.name == name).unwrap();
+        for (term, weights) in [
+            ("silhouette", CostWeights { silhouette: 1.0, edge: 0.0, topology: 0.0, keypoints: 0.0 }),
+            ("edge", CostWeights { silhouette: 0.0, edge: 1.0, topology: 0.0, keypoints: 0.0 }),
+            ("topology", CostWeights { silhouette: 0.0, edge: 0.0, topology: 1.0, keypoints: 0.0 }),
+        ] {
+            if !terms.contains(&term) {
+                continue;
+            }
+            let cost = FrameCost {
+                body: &body,
+                views: &views,
+                observations: &obs,
+                weights,
+                topology: Some((&topo_model, &shape)),
+            };
+            let values: Vec<f64> = steps
+                .iter()
+                .map(|&delta| {
+                    let mut x = x0.clone();
+                    x[d] += delta;
+                    let mut s = Scratch::default();
+                    space.to_frame(&x, &mut s.frame);
+                    cost.cost(&mut s)
+                })
+                .collect();
+            // The silhouette term grows at every step. The edge term compares the proxy's
+            // contour with the mesh's, so its minimum may sit a little off the truth: the first
+            // step may lower it by at most 2 %, every later step must raise it. The topology term
+            // sees a joint's rotation only once it moves a sample onto another part of the shape.
+            for (k, w) in values.windows(2).enumerate() {
+                let ok = match term {
+                    "silhouette" => w[1] > w[0],
+                    "edge" if k == 0 => w[1] > 0.98 * w[0],
+                    "edge" => w[1] > w[0],
+                    _ => w[1] >= w[0] - 1e-3,
+                };
+                assert!(ok, "{term} not monotone in {name}: {values:?}");
+            }
+            // A mean over the whole body: one limb far off must still show.
+            assert!(values[3] > values[0] + 0.015, "{term} flat in {name}: {values:?}");
+        }
+    }
+}
+
+#[test]
+fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let motion = phrase_motion(
+        &[Phrase::PortDeBras],
+        &Variation { facing_deg: 30.0, ..Variation::default() },
+        body.proportions(),
+        30.0,
+        None,
+    );
+    let options = TrackerOptions {
+        weights: CostWeights { topology: 0.0, ..CostWeights::default() },
+        ..TrackerOptions::default()
+    };
+    let mut tracker = Tracker::new(body.clone(), cams.clone(), options).unwrap();
+    let mut errors = Vec::new();
+    for f in (0..motion.frame_count()).step_by(3).take(12) {
+        let truth = motion.channels(f).unwrap().to_vec();
+        let obs = observe(&body, &cams, &truth);
+        let est = tracker.track(&obs, None);
+        errors.push(mpjpe_mm(&body, &est.channels, &truth));
+    }
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    eprintln!("per-frame MPJPE mm: {errors:.0?}, mean {mean:.1}");
+    assert!(mean < 60.0, "mean MPJPE {mean:.1} mm: {errors:.0?}");
+}
+
