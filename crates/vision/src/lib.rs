@@ -1,19 +1,29 @@
 //! Cameras and the rasteriser: the pinhole camera with Brown–Conrady distortion and its rigs
-//! ([`camera`], [`rig`]), and software rendering of meshes and capsule proxies into silhouette
-//! masks, depth maps, contour edges and shaded images ([`raster`]).
+//! ([`camera`], [`rig`]), software rendering of meshes and capsule proxies into silhouette
+//! masks, depth maps, contour edges and shaded images ([`raster`]), what one camera observes of a
+//! frame — foreground, edges near it and their distance fields ([`observe`]) — and the visual hull
+//! carved from several cameras' silhouettes ([`hull`]).
 //!
 //! The crate owns projection maths and pixels only. It does no I/O, reads no files, keeps no clock
-//! and knows nothing of skeletons or skinning: callers hand it world-space vertices (metres) and
-//! cameras, and get images back. Its one use of threads is rayon over cameras in
-//! [`raster::render_views`] and [`raster::render_views_into`].
+//! and knows nothing of skeletons or skinning: callers hand it world-space vertices (metres),
+//! cameras and frames, and get images, observations or voxels back. Its uses of threads are rayon
+//! over cameras in [`raster::render_views`] and [`raster::render_views_into`], over rows in
+//! [`observe::Background::median`] and over voxels in [`hull::carve`].
 
 pub mod camera;
+pub mod hull;
+pub mod observe;
 pub mod raster;
 pub mod rig;
 
 use nalgebra::Point3;
 
 pub use camera::{BrownConrady, Camera, NEAR_M};
+pub use hull::{HullOptions, VisualHull, carve};
+pub use observe::{
+    Background, EdgeOptions, ForegroundOptions, Observation, ObserveOptions, edges_near_silhouette,
+    foreground, observe,
+};
 pub use raster::{
     DepthMap, Mask, RayTable, Render, RgbImage, capsule_silhouette_into, closed_silhouette_into,
     contour, depth, depth_into, render_views, render_views_into, shade, silhouette,
@@ -139,6 +149,56 @@ pub enum VisionError {
         /// Number of outputs.
         outputs: usize,
     },
+    /// Two images that must have one size do not (a frame and its background, the frames of a
+    /// median, a frame and its silhouette).
+    #[error("{what} is {width}×{height} but {other} is {other_width}×{other_height}")]
+    SizeMismatch {
+        /// The image at fault (`frame`, `frame 3`, `silhouette`).
+        what: String,
+        /// Its width, pixels.
+        width: u32,
+        /// Its height, pixels.
+        height: u32,
+        /// The image it must match (`background`, `frame 0`, `frame`).
+        other: &'static str,
+        /// That image's width, pixels.
+        other_width: u32,
+        /// That image's height, pixels.
+        other_height: u32,
+    },
+    /// An observation's working resolution that is zero or larger than the input frame.
+    #[error(
+        "the working size {width}×{height} must be non-zero and at most the input {input_width}×{input_height}"
+    )]
+    WorkingSize {
+        /// Working width, pixels.
+        width: u32,
+        /// Working height, pixels.
+        height: u32,
+        /// Input width, pixels.
+        input_width: u32,
+        /// Input height, pixels.
+        input_height: u32,
+    },
+    /// A silhouette mask whose size is not its camera's image size.
+    #[error(
+        "camera `{camera}`: the mask is {mask_width}×{mask_height} but the camera's image is {width}×{height}"
+    )]
+    MaskSize {
+        /// Camera name.
+        camera: String,
+        /// The camera's image width, pixels.
+        width: u32,
+        /// The camera's image height, pixels.
+        height: u32,
+        /// The mask's width, pixels.
+        mask_width: u32,
+        /// The mask's height, pixels.
+        mask_height: u32,
+    },
+    /// The distance transform refused an image (only images too large for `u32` distances).
+    #[error("distance transform: {0}")]
+    DistanceTransform(#[from] geometry::GeometryError),
     /// A per-vertex array whose length differs from the vertex count.
     #[error("{what}: {len} entries for {vertex_count} vertices")]
     PerVertexLength {
