@@ -137,6 +137,17 @@ impl VisualHull {
         ))
     }
 
+    /// Centres of the occupied voxels, world metres, in ascending index order (x fastest).
+    pub fn occupied_points(&self) -> Vec<Point3<f64>> {
+        self.indices
+            .iter()
+            .map(|&n| {
+                let [i, j, k] = self.ijk(n);
+                self.voxel_centre(i, j, k)
+            })
+            .collect()
+    }
+
     /// Centres of the occupied voxels with at least one empty 6-neighbour or on the grid border,
     /// world metres, in ascending index order (x fastest).
     pub fn surface_points(&self) -> Vec<Point3<f64>> {

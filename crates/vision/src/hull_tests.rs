@@ -107,6 +107,10 @@ fn check_sphere(hull: &VisualHull, centre: Point3<f64>, r: f64, e: &Expected) ->
         (c - centre).norm() < hull.voxel_m(),
         "centroid {c} vs {centre}"
     );
+    let points = hull.occupied_points();
+    assert_eq!(points.len(), hull.occupied_count());
+    let mean = points.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / points.len() as f64;
+    assert!((mean - c.coords).norm() < 1e-9);
     let surface = hull.surface_points();
     assert!(!surface.is_empty());
     for p in &surface {

@@ -421,9 +421,14 @@ pub fn edges_near_silhouette(
         return Ok(out);
     };
     // The band, three sigmas of smoothing and the Sobel and suppression neighbourhoods.
-    let margin = opts.band_px.ceil() as u32 + (3.0 * opts.sigma).ceil() as u32 + 2;
+    let margin = (opts.band_px.ceil() as u32)
+        .saturating_add((3.0 * opts.sigma).ceil() as u32)
+        .saturating_add(2);
     let (cx0, cy0) = (x0.saturating_sub(margin), y0.saturating_sub(margin));
-    let (cx1, cy1) = ((x1 + margin).min(width - 1), (y1 + margin).min(height - 1));
+    let (cx1, cy1) = (
+        x1.saturating_add(margin).min(width - 1),
+        y1.saturating_add(margin).min(height - 1),
+    );
     let (cw, ch) = (cx1 - cx0 + 1, cy1 - cy0 + 1);
     let mut grey = GrayImage::new(cw, ch);
     for (y, row) in grey.as_mut().chunks_exact_mut(cw as usize).enumerate() {
