@@ -1,7 +1,7 @@
 //! The visual hull: the voxels of a world box whose centres project onto the foreground of every
 //! camera that sees them, carved coarse to fine from silhouette masks. It owns the voxel grid and
 //! the queries on it (volume, centroid, surface, a smooth inside/outside field); it does not make
-//! the masks ([`crate::observe`] does) and knows nothing of bodies.
+//! the masks ([`crate::observe`](mod@crate::observe) does) and knows nothing of bodies.
 //!
 //! The result is exactly that of testing every finest voxel's centre: a voxel is occupied when its
 //! centre's pixel (the pixel whose area holds the projection, [`crate::camera`]'s convention) is

@@ -1,8 +1,8 @@
 //! Cameras and the rasteriser: the pinhole camera with Brown–Conrady distortion and its rigs
 //! ([`camera`], [`rig`]), software rendering of meshes and capsule proxies into silhouette
 //! masks, depth maps, contour edges and shaded images ([`raster`]), what one camera observes of a
-//! frame — foreground, edges near it and their distance fields ([`observe`]) — and the visual hull
-//! carved from several cameras' silhouettes ([`hull`]).
+//! frame — foreground, edges near it and their distance fields ([`observe`](mod@observe)) — and
+//! the visual hull carved from several cameras' silhouettes ([`hull`]).
 //!
 //! The crate owns projection maths and pixels only. It does no I/O, reads no files, keeps no clock
 //! and knows nothing of skeletons or skinning: callers hand it world-space vertices (metres),

@@ -555,8 +555,9 @@ impl Observation {
     }
 }
 
-/// For each of `input` pixels along one axis, the working pixel (of `working`) whose area holds its
-/// centre: `⌊(x + ½)·working / input⌋`, the resampling of [`Camera::scaled`](crate::Camera::scaled).
+/// For each of `input` pixels along one axis, the working pixel (of `working`) whose area holds
+/// its centre: `⌊(x + ½)·working / input⌋`, the resampling of
+/// [`Camera::scaled`](crate::Camera::scaled).
 fn bins(input: u32, working: u32) -> Vec<usize> {
     (0..u64::from(input))
         .map(|x| ((2 * x + 1) * u64::from(working) / (2 * u64::from(input))) as usize)

@@ -365,7 +365,8 @@ fn edges_lie_in_the_band_and_find_the_true_contour() {
             );
         }
     }
-    // The band matters: the poster, the wall's blotches and the floor's planks have edges beyond it.
+    // The band matters: the poster, the wall's blotches and the floor's planks have edges
+    // beyond it.
     let everywhere = edges_near_silhouette(&s.frame, &all_set(W, H), &opts).unwrap();
     assert!(
         everywhere.count() > count + 1000,
