@@ -146,7 +146,9 @@ pub fn write_pose2sim_toml(cams: &[Camera]) -> String {
         let rows: Vec<String> = (0..3)
             .map(|r| format!("[{}]", list(&[c.k[(r, 0)], c.k[(r, 1)], c.k[(r, 2)]])))
             .collect();
-        let rv = c.camera_from_world.scaled_axis();
+        // Through a quaternion: `Rotation3::scaled_axis` reads the axis off `R − Rᵀ`, which
+        // vanishes at a half turn, and gives a zero vector for a camera on the far side of a ring.
+        let rv = nalgebra::UnitQuaternion::from_rotation_matrix(&c.camera_from_world).scaled_axis();
         let _ = writeln!(s, "[cam_{:02}]", i + 1);
         let _ = writeln!(s, "name = {:?}", c.name);
         let _ = writeln!(
@@ -529,6 +531,27 @@ mod tests {
                 (a.k - b.k).norm() < 1e-12 && (a.translation_m - b.translation_m).norm() < 1e-12
             );
             assert!(a.camera_from_world.angle_to(&b.camera_from_world) < 1e-12);
+        }
+    }
+
+    #[test]
+    fn half_turn_rotations_survive_the_toml_round_trip() {
+        // A camera on the far side of a ring is a half turn from one on the near side: the
+        // rotation-vector conversion must not collapse it to the identity.
+        for axis in [
+            Vector3::x(),
+            Vector3::new(0.0, 0.6, 0.8),
+            Vector3::new(1.0, 1.0, 1.0),
+        ] {
+            for angle in [std::f64::consts::PI, std::f64::consts::PI - 1e-9, 3.0] {
+                let mut cams = read_pose2sim_toml(TOML.as_bytes()).unwrap();
+                cams[0].camera_from_world =
+                    Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle);
+                let back = read_pose2sim_toml(write_pose2sim_toml(&cams).as_bytes()).unwrap();
+                let err = (cams[0].camera_from_world.matrix() - back[0].camera_from_world.matrix())
+                    .norm();
+                assert!(err < 1e-9, "axis {axis:?} angle {angle}: off by {err} rad");
+            }
         }
     }
 
