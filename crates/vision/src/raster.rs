@@ -1167,6 +1167,19 @@ pub fn capsule_silhouette_into(
     capsules: &[Capsule],
     out: &mut Mask,
 ) -> Result<(), VisionError> {
+    capsule_silhouette_box_into(cam, rays, capsules, out).map(|_| ())
+}
+
+/// [`capsule_silhouette_into`], also returning the pixel box `[x0, y0, x1, y1]` (inclusive) that
+/// holds every pixel it set, or `None` when it set none for sure (no capsule in view). A caller
+/// that scans the mask afterwards (a cost comparing it with an observation) can scan the box only.
+pub fn capsule_silhouette_box_into(
+    cam: &Camera,
+    rays: &RayTable,
+    capsules: &[Capsule],
+    out: &mut Mask,
+) -> Result<Option<[usize; 4]>, VisionError> {
+    let mut bounds: Option<[usize; 4]> = None;
     if !rays.fits(cam) {
         return Err(VisionError::RayTableMismatch {
             camera: cam.name.clone(),
@@ -1207,6 +1220,10 @@ pub fn capsule_silhouette_into(
         ) else {
             continue;
         };
+        bounds = Some(match bounds {
+            None => [x0, y0, x1, y1],
+            Some(b) => [b[0].min(x0), b[1].min(y0), b[2].max(x1), b[3].max(y1)],
+        });
         let wv = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
         let dr = rb - ra;
         let aa = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2] - ra * ra) as f32;
@@ -1235,7 +1252,7 @@ pub fn capsule_silhouette_into(
             }
         }
     }
-    Ok(())
+    Ok(bounds)
 }
 
 /// Runs `f` on every camera in parallel (rayon) and collects the results in camera order.
