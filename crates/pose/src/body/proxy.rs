@@ -1,4 +1,4 @@
-//! The capsule proxy: sixteen tapered capsules whose radii come from the same parts as the mesh, each
+//! The capsule proxy: eighteen tapered capsules whose radii come from the same parts as the mesh, each
 //! end carried by a joint, so that a pose's proxy follows its skin. Owns the specification only; the
 //! rasteriser in `vision` draws the capsules.
 
@@ -71,7 +71,24 @@ pub(crate) fn proxy_spec(shape: &BodyShape, rest: &[Vector3<f64>]) -> Vec<ProxyC
             r,
         ));
     }
-    out.extend(upright("chest", joint::SPINE2, part(ix.chest)));
+    // The trunk is wider than deep, and a round capsule would make its facing invisible (a
+    // tracker then turns the pelvis freely and bends the legs back): each trunk part is two
+    // upright capsules side by side, as deep as the part, together as wide.
+    if let Solid::Ellipsoid { centre, semi_m } = part(ix.chest) {
+        let r = semi_m.y.min(semi_m.x);
+        let half = Vector3::new(0.0, 0.0, (semi_m.z - r).max(0.0));
+        for (name, side) in [("chest_left", 1.0), ("chest_right", -1.0)] {
+            let dx = Vector3::new(side * (semi_m.x - r), 0.0, 0.0);
+            out.push(fixed(
+                name,
+                joint::SPINE2,
+                centre + dx - half,
+                centre + dx + half,
+                r,
+                r,
+            ));
+        }
+    }
     if let (
         Solid::Ellipsoid { centre, semi_m },
         Solid::Ellipsoid {
@@ -79,16 +96,19 @@ pub(crate) fn proxy_spec(shape: &BodyShape, rest: &[Vector3<f64>]) -> Vec<ProxyC
         },
     ) = (part(ix.pelvis), part(ix.abdomen))
     {
-        out.push(ProxyCapsule {
-            name: "pelvis_abdomen",
-            joint: joint::HIPS,
-            joint_a: joint::HIPS,
-            rest_a: centre,
-            joint_b: joint::SPINE,
-            rest_b: at(joint::SPINE1),
-            radius_a: mean_xy(&semi_m),
-            radius_b: mean_xy(&abdomen),
-        });
+        let (ra, rb) = (semi_m.y.min(semi_m.x), abdomen.y.min(abdomen.x));
+        for (name, side) in [("pelvis_abdomen_left", 1.0), ("pelvis_abdomen_right", -1.0)] {
+            out.push(ProxyCapsule {
+                name,
+                joint: joint::HIPS,
+                joint_a: joint::HIPS,
+                rest_a: centre + Vector3::new(side * (semi_m.x - ra), 0.0, 0.0),
+                joint_b: joint::SPINE,
+                rest_b: at(joint::SPINE1) + Vector3::new(side * (abdomen.x - rb), 0.0, 0.0),
+                radius_a: ra,
+                radius_b: rb,
+            });
+        }
     }
     let names = [
         [

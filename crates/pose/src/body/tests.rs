@@ -249,15 +249,17 @@ fn the_proxy_holds_its_joints_and_resembles_the_mesh() {
     let body = default_body();
     let mut caps = Vec::new();
     body.proxy_into(body.rest_world(), &mut caps);
-    assert_eq!(caps.len(), 16);
-    for (spec, c) in body.proxy_spec().iter().zip(&caps) {
+    assert_eq!(caps.len(), 18);
+    for spec in body.proxy_spec() {
         let p = Point3::from(body.rest_world()[spec.joint].translation.vector);
-        assert!(
-            inside(c, &p, 0.0),
-            "{} does not hold joint {}",
-            spec.name,
-            spec.joint
-        );
+        // A trunk part is a pair of capsules side by side: the pair holds the joint.
+        let held = body
+            .proxy_spec()
+            .iter()
+            .zip(&caps)
+            .filter(|(s, _)| s.joint == spec.joint)
+            .any(|(_, c)| inside(c, &p, 0.0));
+        assert!(held, "{} does not hold joint {}", spec.name, spec.joint);
     }
     // Most of the skin lies near the proxy's surface: the silhouettes agree.
     let near = body

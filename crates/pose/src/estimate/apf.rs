@@ -182,7 +182,12 @@ pub fn anneal(
         let wsum: f64 = weights.iter().sum();
         // Weighted spread of each searched parameter: the next layer's diffusion.
         for (k, &d) in dims.iter().enumerate() {
-            let mean = particles.iter().zip(&weights).map(|(x, w)| w * x[d]).sum::<f64>() / wsum;
+            let mean = particles
+                .iter()
+                .zip(&weights)
+                .map(|(x, w)| w * x[d])
+                .sum::<f64>()
+                / wsum;
             let var = particles
                 .iter()
                 .zip(&weights)
@@ -243,7 +248,12 @@ pub fn anneal(
     let mut mean = best.clone();
     let wsum: f64 = weights.iter().sum();
     for &d in dims {
-        mean[d] = particles.iter().zip(&weights).map(|(x, w)| w * x[d]).sum::<f64>() / wsum;
+        mean[d] = particles
+            .iter()
+            .zip(&weights)
+            .map(|(x, w)| w * x[d])
+            .sum::<f64>()
+            / wsum;
     }
     space.clamp(&mut mean);
     let mean_cost = evaluate(space, cost, std::slice::from_ref(&mean))[0];
@@ -267,7 +277,9 @@ mod tests {
 
     #[test]
     fn beta_makes_the_chosen_share_survive() {
-        let costs: Vec<f64> = (0..200).map(|i| (i as f64 * 0.37).sin().abs() + 0.01 * i as f64).collect();
+        let costs: Vec<f64> = (0..200)
+            .map(|i| (i as f64 * 0.37).sin().abs() + 0.01 * i as f64)
+            .collect();
         let beta = anneal_beta(&costs, 0.5);
         let cmin = costs.iter().copied().fold(f64::INFINITY, f64::min);
         let w: Vec<f64> = costs.iter().map(|c| (-beta * (c - cmin)).exp()).collect();
@@ -278,7 +290,13 @@ mod tests {
 
     #[test]
     fn kld_needs_more_particles_for_more_bins_within_the_clamp() {
-        let k = Kld { epsilon: 0.05, z: 2.33, n_min: 20, n_max: 400, bin_m: 0.05 };
+        let k = Kld {
+            epsilon: 0.05,
+            z: 2.33,
+            n_min: 20,
+            n_max: 400,
+            bin_m: 0.05,
+        };
         assert_eq!(k.needed(1), 20);
         assert!(k.needed(10) < k.needed(40));
         assert_eq!(k.needed(10_000), 400);

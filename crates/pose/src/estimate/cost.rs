@@ -2,7 +2,7 @@
 //! `D = a1·D_sil + a2·D_edge + a3·D_topo + a4·D_kp`, each term near 0 at the truth and growing as
 //! the pose moves away from it.
 //!
-//! The model is drawn as the body's 16-capsule proxy (exact per-pixel ray tests, through the lens)
+//! The model is drawn as the body's 18-capsule proxy (exact per-pixel ray tests, through the lens)
 //! at the working resolution: a particle filter evaluates thousands of hypotheses per frame, and
 //! the proxy draws in tens of microseconds where the skinned mesh takes milliseconds. Distance
 //! transforms are of the observations only, computed once per frame, never of a particle's
@@ -187,7 +187,89 @@ pub struct Scratch {
     capsules: Vec<Capsule>,
     mask: Mask,
     contour: Vec<[f64; 2]>,
+    grid: PointGrid,
     topo: TopoScratch,
+}
+
+/// Projected contour points bucketed in square cells as wide as the edge truncation, so that the
+/// nearest point within the truncation is among the 3×3 cells around a query (a counting sort per
+/// evaluation; the brute-force search it replaces was two thirds of the edge term's time).
+#[derive(Debug, Default)]
+struct PointGrid {
+    origin: [f64; 2],
+    cols: usize,
+    rows: usize,
+    start: Vec<u32>,
+    points: Vec<[f64; 2]>,
+}
+
+impl PointGrid {
+    fn cell(&self, p: &[f64; 2]) -> (i64, i64) {
+        (
+            ((p[0] - self.origin[0]) / EDGE_TRUNCATE_PX).floor() as i64,
+            ((p[1] - self.origin[1]) / EDGE_TRUNCATE_PX).floor() as i64,
+        )
+    }
+
+    fn build(&mut self, pts: &[[f64; 2]]) {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in pts {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        self.points.clear();
+        if pts.is_empty() {
+            self.cols = 0;
+            self.rows = 0;
+            return;
+        }
+        self.origin = lo;
+        self.cols = ((hi[0] - lo[0]) / EDGE_TRUNCATE_PX) as usize + 1;
+        self.rows = ((hi[1] - lo[1]) / EDGE_TRUNCATE_PX) as usize + 1;
+        let cells = self.cols * self.rows;
+        self.start.clear();
+        self.start.resize(cells + 1, 0);
+        for p in pts {
+            let (cx, cy) = self.cell(p);
+            self.start[cy as usize * self.cols + cx as usize + 1] += 1;
+        }
+        for i in 0..cells {
+            self.start[i + 1] += self.start[i];
+        }
+        self.points.resize(pts.len(), [0.0; 2]);
+        let mut fill: Vec<u32> = self.start[..cells].to_vec();
+        for p in pts {
+            let (cx, cy) = self.cell(p);
+            let c = cy as usize * self.cols + cx as usize;
+            self.points[fill[c] as usize] = *p;
+            fill[c] += 1;
+        }
+    }
+
+    /// Squared distance from `q` to the nearest point, or `cap` when none is nearer than √cap
+    /// (which must not exceed the cell size squared).
+    fn nearest_sq(&self, q: &[f64; 2], cap: f64) -> f64 {
+        let (cx, cy) = self.cell(q);
+        let mut best = cap;
+        for y in cy - 1..=cy + 1 {
+            if y < 0 || y >= self.rows as i64 {
+                continue;
+            }
+            for x in cx - 1..=cx + 1 {
+                if x < 0 || x >= self.cols as i64 {
+                    continue;
+                }
+                let c = y as usize * self.cols + x as usize;
+                for p in &self.points[self.start[c] as usize..self.start[c + 1] as usize] {
+                    let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+                    best = best.min(dx * dx + dy * dy);
+                }
+            }
+        }
+        best
+    }
 }
 
 /// One frame's cost: the body, the views, their observations and the term weights.
@@ -203,6 +285,8 @@ pub struct FrameCost<'a> {
     pub weights: CostWeights,
     /// The topology term's per-body model and per-frame shape, when that term is on.
     pub topology: Option<(&'a TopoModel, &'a TopoFrame)>,
+    /// Leave the worst view out of the silhouette term (with four or more views).
+    pub trim_worst_view: bool,
 }
 
 impl FrameCost<'_> {
@@ -214,15 +298,26 @@ impl FrameCost<'_> {
         let w = &self.weights;
         let mut t = Terms::default();
         let n = self.views.len().max(1) as f64;
+        let (mut worst, mut sil_sum) = (0.0f64, 0.0);
         for (view, obs) in self.views.iter().zip(self.observations) {
             if w.silhouette > 0.0 {
-                t.silhouette += silhouette_term(view, obs, &s.capsules, &mut s.mask) / n;
+                let v = silhouette_term(view, obs, &s.capsules, &mut s.mask);
+                worst = worst.max(v);
+                sil_sum += v;
             }
             if w.edge > 0.0 {
                 contour_points(&view.camera, &s.capsules, &mut s.contour);
-                t.edge += edge_term(obs, &s.contour) / n;
+                t.edge += edge_term(obs, &s.contour, &mut s.grid) / n;
             }
         }
+        // With four or more views, the worst view's silhouette is left out (a trimmed mean): a
+        // prop between a camera and the performer hides part of the body from that camera alone,
+        // and the clean plate cannot tell a hidden limb from an absent one.
+        t.silhouette = if self.trim_worst_view && self.views.len() >= 4 {
+            (sil_sum - worst) / (n - 1.0)
+        } else {
+            sil_sum / n
+        };
         if w.keypoints > 0.0 {
             let pts = body25_points(&s.fk, self.body);
             let (mut sum, mut views) = (0.0, 0.0);
@@ -255,10 +350,17 @@ impl FrameCost<'_> {
 /// `(1/2|S|) Σ_{S∖P} (1 + d_in/τ) + (1/2|P|) Σ_{P∖S} (1 + d_out/τ)`: the seed paper's symmetric
 /// silhouette difference, each mismatched pixel weighted by how far it lies from the observed
 /// contour (so a limb far outside the silhouette costs more than one a pixel off).
-fn silhouette_term(view: &View, obs: &ViewObservation, capsules: &[Capsule], mask: &mut Mask) -> f64 {
-    if vision::raster::capsule_silhouette_into(&view.camera, &view.rays, capsules, mask).is_err() {
+fn silhouette_term(
+    view: &View,
+    obs: &ViewObservation,
+    capsules: &[Capsule],
+    mask: &mut Mask,
+) -> f64 {
+    let Ok(bounds) =
+        vision::raster::capsule_silhouette_box_into(&view.camera, &view.rays, capsules, mask)
+    else {
         return 1.0;
-    }
+    };
     let p = mask.data();
     let mut missed = 0.0f32;
     for &(i, c) in &obs.inside {
@@ -266,9 +368,16 @@ fn silhouette_term(view: &View, obs: &ViewObservation, capsules: &[Capsule], mas
         missed += c * f32::from(1 - p[i as usize]);
     }
     let (mut area, mut extra) = (0u32, 0.0f32);
-    for (&m, &c) in p.iter().zip(&obs.outside_cost) {
-        area += u32::from(m);
-        extra += f32::from(m) * c;
+    // Only the box the rasteriser drew in can hold model pixels.
+    if let Some([x0, y0, x1, y1]) = bounds {
+        let w = mask.width() as usize;
+        for y in y0..=y1 {
+            let row = y * w + x0..y * w + x1 + 1;
+            for (&m, &c) in p[row.clone()].iter().zip(&obs.outside_cost[row]) {
+                area += u32::from(m);
+                extra += f32::from(m) * c;
+            }
+        }
     }
     let s_term = if obs.inside.is_empty() {
         0.0
@@ -328,7 +437,7 @@ fn contour_points(cam: &Camera, capsules: &[Capsule], out: &mut Vec<[f64; 2]>) {
 
 /// Mean truncated chamfer distance from the model's contour points to the image edges, and from
 /// the sampled image edge points to the model's contour, in units of the truncation.
-fn edge_term(obs: &ViewObservation, contour: &[[f64; 2]]) -> f64 {
+fn edge_term(obs: &ViewObservation, contour: &[[f64; 2]], grid: &mut PointGrid) -> f64 {
     if contour.is_empty() {
         return 1.0;
     }
@@ -337,14 +446,10 @@ fn edge_term(obs: &ViewObservation, contour: &[[f64; 2]]) -> f64 {
         return forward;
     }
     let t2 = EDGE_TRUNCATE_PX * EDGE_TRUNCATE_PX;
+    grid.build(contour);
     let mut back = 0.0;
     for e in &obs.edge_samples {
-        let mut best = t2;
-        for q in contour {
-            let (dx, dy) = (q[0] - e[0], q[1] - e[1]);
-            best = best.min(dx * dx + dy * dy);
-        }
-        back += best.sqrt();
+        back += grid.nearest_sq(e, t2).sqrt();
     }
     let back = back / (obs.edge_samples.len() as f64 * EDGE_TRUNCATE_PX);
     0.5 * (forward + back)

@@ -49,6 +49,9 @@ pub struct TrackerOptions {
     pub alpha: f64,
     /// Silhouette term above which a frame counts as lost and the tracker re-initialises.
     pub lost_silhouette: f64,
+    /// Leave the worst view out of the silhouette term (with four or more views): robust to a
+    /// prop hiding the performer from one camera.
+    pub trim_worst_view: bool,
 }
 
 impl Default for TrackerOptions {
@@ -63,6 +66,7 @@ impl Default for TrackerOptions {
             part_layers: 6,
             alpha: 0.5,
             lost_silhouette: 0.30,
+            trim_worst_view: true,
         }
     }
 }
@@ -149,6 +153,7 @@ impl Tracker {
             observations,
             weights: self.options.weights,
             topology: self.topo.as_ref().zip(shape),
+            trim_worst_view: self.options.trim_worst_view,
         };
         let mut evaluations = 0;
         let mut initialised = false;
@@ -162,7 +167,14 @@ impl Tracker {
             Some(last) => {
                 let _ = last;
                 let predicted = self.predict();
-                self.search(&cost, &predicted, 1.0, self.options.adaptive, &mut rng, &mut evaluations)
+                self.search(
+                    &cost,
+                    &predicted,
+                    1.0,
+                    self.options.adaptive,
+                    &mut rng,
+                    &mut evaluations,
+                )
             }
         };
         let mut terms = terms_of(&self.space, &cost, &x);
@@ -272,9 +284,7 @@ impl Tracker {
                 min_improvement: Some(0.005),
                 kld: Some(kld),
             };
-            let r = anneal(
-                space, cost, &x, &dims, &sigma, &floor, &shape, rng, &key,
-            );
+            let r = anneal(space, cost, &x, &dims, &sigma, &floor, &shape, rng, &key);
             *evaluations += r.evaluations;
             x = r.best;
             c = r.best_cost;

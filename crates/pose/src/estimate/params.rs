@@ -157,7 +157,13 @@ impl Space {
             });
         };
         for (part, side, hip, knee, ankle) in [
-            (Part::LeftLeg, "left", J::LEFT_UP_LEG, J::LEFT_LEG, J::LEFT_FOOT),
+            (
+                Part::LeftLeg,
+                "left",
+                J::LEFT_UP_LEG,
+                J::LEFT_LEG,
+                J::LEFT_FOOT,
+            ),
             (
                 Part::RightLeg,
                 "right",

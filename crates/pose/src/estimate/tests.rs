@@ -76,18 +76,58 @@ fn each_term_is_lowest_at_the_truth_and_grows_with_the_error() {
     // another part of the body or out of the hull (elevation, the root, a bent knee), not a limb
     // swung through free air, whose samples still land on that limb.
     for (name, steps, terms) in [
-        ("left_shoulder.z", [0.0, 15.0, 30.0, 60.0], &["silhouette", "edge"][..]),
+        (
+            "left_shoulder.z",
+            [0.0, 15.0, 30.0, 60.0],
+            &["silhouette", "edge"][..],
+        ),
         // Lowering the arm past the torso makes the silhouettes overlap again, so only the
         // topology term must grow all the way (that ambiguity is what it is for).
-        ("left_shoulder.y", [0.0, 15.0, 30.0, 60.0], &["topology"][..]),
-        ("left_knee.x", [0.0, 30.0, 60.0, 90.0], &["silhouette", "edge", "topology"][..]),
-        ("root.px", [0.0, 0.04, 0.1, 0.25], &["silhouette", "edge", "topology"][..]),
+        (
+            "left_shoulder.y",
+            [0.0, 15.0, 30.0, 60.0],
+            &["topology"][..],
+        ),
+        (
+            "left_knee.x",
+            [0.0, 30.0, 60.0, 90.0],
+            &["silhouette", "edge", "topology"][..],
+        ),
+        (
+            "root.px",
+            [0.0, 0.04, 0.1, 0.25],
+            &["silhouette", "edge", "topology"][..],
+        ),
     ] {
         let d = space.dofs().iter().position(|d| d.name == name).unwrap();
         for (term, weights) in [
-            ("silhouette", CostWeights { silhouette: 1.0, edge: 0.0, topology: 0.0, keypoints: 0.0 }),
-            ("edge", CostWeights { silhouette: 0.0, edge: 1.0, topology: 0.0, keypoints: 0.0 }),
-            ("topology", CostWeights { silhouette: 0.0, edge: 0.0, topology: 1.0, keypoints: 0.0 }),
+            (
+                "silhouette",
+                CostWeights {
+                    silhouette: 1.0,
+                    edge: 0.0,
+                    topology: 0.0,
+                    keypoints: 0.0,
+                },
+            ),
+            (
+                "edge",
+                CostWeights {
+                    silhouette: 0.0,
+                    edge: 1.0,
+                    topology: 0.0,
+                    keypoints: 0.0,
+                },
+            ),
+            (
+                "topology",
+                CostWeights {
+                    silhouette: 0.0,
+                    edge: 0.0,
+                    topology: 1.0,
+                    keypoints: 0.0,
+                },
+            ),
         ] {
             if !terms.contains(&term) {
                 continue;
@@ -98,6 +138,7 @@ fn each_term_is_lowest_at_the_truth_and_grows_with_the_error() {
                 observations: &obs,
                 weights,
                 topology: Some((&topo_model, &shape)),
+                trim_worst_view: false,
             };
             let values: Vec<f64> = steps
                 .iter()
@@ -123,7 +164,10 @@ fn each_term_is_lowest_at_the_truth_and_grows_with_the_error() {
                 assert!(ok, "{term} not monotone in {name}: {values:?}");
             }
             // A mean over the whole body: one limb far off must still show.
-            assert!(values[3] > values[0] + 0.015, "{term} flat in {name}: {values:?}");
+            assert!(
+                values[3] > values[0] + 0.015,
+                "{term} flat in {name}: {values:?}"
+            );
         }
     }
 }
@@ -134,13 +178,19 @@ fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
     let cams = cameras(4, 160, 120);
     let motion = phrase_motion(
         &[Phrase::PortDeBras],
-        &Variation { facing_deg: 30.0, ..Variation::default() },
+        &Variation {
+            facing_deg: 30.0,
+            ..Variation::default()
+        },
         body.proportions(),
         30.0,
         None,
     );
     let options = TrackerOptions {
-        weights: CostWeights { topology: 0.0, ..CostWeights::default() },
+        weights: CostWeights {
+            topology: 0.0,
+            ..CostWeights::default()
+        },
         ..TrackerOptions::default()
     };
     let mut tracker = Tracker::new(body.clone(), cams.clone(), options).unwrap();
@@ -155,4 +205,3 @@ fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
     eprintln!("per-frame MPJPE mm: {errors:.0?}, mean {mean:.1}");
     assert!(mean < 60.0, "mean MPJPE {mean:.1} mm: {errors:.0?}");
 }
-

@@ -69,12 +69,15 @@ fn embedding(mesh: &TriMesh) -> Result<geometry::Mat<f64>, GeometryError> {
     let lap = cotan_laplacian(mesh)?;
     let k = EIGENPAIRS.min(mesh.vertex_count().saturating_sub(1)).max(2);
     let eig = smallest_eigenpairs(&lap, k, &EigenOptions::default())?;
-    let first = eig.values.iter().copied().find(|&v| v > 1e-9).ok_or(
-        GeometryError::InvalidParameter {
-            name: "spectrum",
-            reason: "no positive eigenvalue".into(),
-        },
-    )?;
+    let first =
+        eig.values
+            .iter()
+            .copied()
+            .find(|&v| v > 1e-9)
+            .ok_or(GeometryError::InvalidParameter {
+                name: "spectrum",
+                reason: "no positive eigenvalue".into(),
+            })?;
     // The truncation must still be invisible at this time.
     let t = (TIME_IN_FIRST_MODE / first).max(default_time(&eig.values).unwrap_or(0.0));
     heat_embedding(&eig, t)
@@ -143,8 +146,11 @@ impl TopoModel {
     ) -> f64 {
         // Skin only the samples.
         s.blends.clear();
-        s.blends
-            .extend(fk.iter().zip(body.rest_world()).map(|(w, r)| w * r.inverse()));
+        s.blends.extend(
+            fk.iter()
+                .zip(body.rest_world())
+                .map(|(w, r)| w * r.inverse()),
+        );
         s.points.clear();
         let verts = body.mesh().vertices();
         for &v in &self.samples {
@@ -252,13 +258,8 @@ impl TopoFrame {
         h_m: f64,
     ) -> Result<Option<TopoFrame>, GeometryError> {
         // The mesher wants negative inside.
-        let (verts, faces) = crate::body::mesher::marching_tetrahedra(
-            |p| -field(p),
-            lo,
-            hi,
-            h_m,
-            2.0 / h_m,
-        );
+        let (verts, faces) =
+            crate::body::mesher::marching_tetrahedra(|p| -field(p), lo, hi, h_m, 2.0 / h_m);
         if faces.len() < 8 {
             return Ok(None);
         }
