@@ -56,6 +56,49 @@ pub enum Command {
     /// Film a synthetic multi-camera take with exact ground truth: a body dancing a built-in phrase
     /// (or any motion file), rendered by a ring of calibrated cameras into a take directory.
     Synth(SynthArgs),
+    /// Estimate the 3D motion of the performer in a take directory (calibrated cameras, image
+    /// sequences or video, optional clean plates and 2D keypoints), without markers.
+    Estimate(EstimateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct EstimateArgs {
+    /// The take directory (`take.json`, the calibration, each camera's frames).
+    #[arg(long)]
+    pub take: PathBuf,
+    /// Where to write the motion JSON; per-frame confidence, cost terms and evaluations go to
+    /// `NAME.report.json` beside it.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of the particle filter (same seed, same take: same motion, byte for byte).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The classic annealed particle filter (every parameter at once, fixed particles and layers)
+    /// instead of the adaptive one.
+    #[arg(long)]
+    pub no_adapt: bool,
+    /// Use only these cameras (comma-separated names).
+    #[arg(long)]
+    pub views: Option<String>,
+    /// Switch cost terms off (repeatable): silhouette, edge, topology, keypoints.
+    #[arg(long, value_delimiter = ',')]
+    pub without: Vec<String>,
+    /// Work at full resolution / N (default: about 120 pixels on the short side).
+    #[arg(long)]
+    pub downscale: Option<u32>,
+    /// The performer's height in metres (default: measured from the silhouettes).
+    #[arg(long)]
+    pub body_height: Option<f64>,
+    /// Only the first N frames.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// No per-frame progress on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Write, for every tenth frame, what the estimator saw and fitted: one PNG per camera
+    /// with the observed silhouette (grey), image edges (red) and the fitted body's outline (green).
+    #[arg(long)]
+    pub debug_dir: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -111,6 +154,18 @@ pub struct SynthArgs {
     /// The performer's build: 1 average, 0.8 slender, 1.3 heavy.
     #[arg(long, default_value_t = 1.0)]
     pub girth: f64,
+    /// Turn the built-in phrases about the vertical by this many degrees (positive towards +X).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub facing: f64,
+    /// Dance the built-in phrases mirrored (left and right swapped).
+    #[arg(long)]
+    pub mirror: bool,
+    /// Scale the phrases' gestures (clamped to 0.5–1.3).
+    #[arg(long, default_value_t = 1.0)]
+    pub amplitude: f64,
+    /// Scale the phrases' tempo (2 = twice as fast; clamped to 0.5–2).
+    #[arg(long, default_value_t = 1.0)]
+    pub tempo: f64,
     /// Radius of the camera ring, metres.
     #[arg(long, default_value_t = 3.6)]
     pub rig_radius: f64,
@@ -128,11 +183,19 @@ pub struct SynthArgs {
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// The estimated motion (motion JSON or any readable mocap file).
-    #[arg(long)]
-    pub estimate: PathBuf,
+    #[arg(long, required_unless_present = "batch")]
+    pub estimate: Option<PathBuf>,
     /// The ground truth (e.g. `truth.json` of a synthetic take).
-    #[arg(long)]
-    pub truth: PathBuf,
+    #[arg(long, required_unless_present = "batch")]
+    pub truth: Option<PathBuf>,
+    /// Evaluate every take directory under DIR (each with `take.json` and `truth.json`): estimate
+    /// the takes that have no `estimate.json` yet, then print per-take PCK@150 mm and MPJPE with
+    /// their mean and minimum, and write `DIR/eval.csv` and `DIR/eval.svg`.
+    #[arg(long, conflicts_with_all = ["estimate", "truth"])]
+    pub batch: Option<PathBuf>,
+    /// With --batch: the classic filter instead of the adaptive one for takes still to estimate.
+    #[arg(long, requires = "batch")]
+    pub no_adapt: bool,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,

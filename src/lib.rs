@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod config;
 pub mod copy_store;
+pub mod estimate_cli;
 pub mod export;
 pub mod http;
 pub mod metrics;

@@ -25,6 +25,7 @@ fn main() -> anyhow::Result<()> {
         Command::Laban { command } => return orchesis::motion_cli::laban(command),
         Command::Eval(args) => return orchesis::pose_cli::eval(args),
         Command::Synth(args) => return orchesis::pose_cli::synth(args),
+        Command::Estimate(args) => return orchesis::estimate_cli::estimate(args),
         other => other,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
@@ -153,7 +154,8 @@ async fn run(command: Command) -> anyhow::Result<()> {
         | Command::Motion { .. }
         | Command::Laban { .. }
         | Command::Eval(_)
-        | Command::Synth(_) => {
+        | Command::Synth(_)
+        | Command::Estimate(_) => {
             unreachable!("handled before the runtime starts")
         }
     }

@@ -12,13 +12,19 @@ use crate::motion_cli::read_file;
 
 /// `orchesis eval --estimate E --truth T [--json] [--plot FILE.svg]`.
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
-    let (_, estimate) = read_file(&args.estimate, None)?;
-    let (_, truth) = read_file(&args.truth, None)?;
+    if let Some(dir) = &args.batch {
+        return crate::estimate_cli::eval_batch(dir, args.no_adapt, args.json);
+    }
+    let (Some(estimate_path), Some(truth_path)) = (&args.estimate, &args.truth) else {
+        anyhow::bail!("give --estimate and --truth, or --batch DIR");
+    };
+    let (_, estimate) = read_file(estimate_path, None)?;
+    let (_, truth) = read_file(truth_path, None)?;
     let e = pose::eval::evaluate_motions(&estimate.motion, &truth.motion).with_context(|| {
         format!(
             "comparing {} with {}",
-            args.estimate.display(),
-            args.truth.display()
+            estimate_path.display(),
+            truth_path.display()
         )
     })?;
     if let Some(path) = &args.plot {
@@ -281,7 +287,12 @@ fn synth_motion(args: &SynthArgs) -> anyhow::Result<(pose::Proportions, Motion, 
     // Sample the phrases finely; `resample` picks the take's frames from this.
     let m = pose::phrases::phrase_motion(
         &phrases,
-        &pose::phrases::Variation::default(),
+        &pose::phrases::Variation {
+            amplitude: args.amplitude,
+            tempo: args.tempo,
+            mirror: args.mirror,
+            facing_deg: args.facing,
+        },
         &proportions,
         args.fps,
         args.frames,

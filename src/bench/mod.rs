@@ -3,6 +3,7 @@
 //! Each suite returns [`Record`]s; the CLI prints one JSON object per line. Suites own
 //! their cases; this module owns timing and the output shape only.
 
+mod estimate;
 mod formats;
 mod geometry;
 pub mod ingest;
@@ -103,7 +104,9 @@ pub fn time_runs<T>(runs: usize, mut f: impl FnMut() -> T) -> Timing {
 }
 
 /// The suites `orchesis bench` knows. Each suite module adds itself here.
-pub const SUITES: &[&str] = &["formats", "geometry", "ingest", "laban", "queue", "render"];
+pub const SUITES: &[&str] = &[
+    "estimate", "formats", "geometry", "ingest", "laban", "queue", "render",
+];
 
 /// Runs the suite `args` names; `--quick` shrinks run counts (for smoke tests in CI).
 pub fn run_suite(args: &crate::config::BenchArgs) -> anyhow::Result<Vec<Record>> {
@@ -115,6 +118,7 @@ pub fn run_suite(args: &crate::config::BenchArgs) -> anyhow::Result<Vec<Record>>
         "laban" => Ok(laban::run(quick)),
         "queue" => queue::run(quick, args.database_url.as_deref()),
         "render" => render::run(quick),
+        "estimate" => estimate::run(quick),
         other => anyhow::bail!(
             "unknown bench suite `{other}`; known suites: {}",
             SUITES.join(", ")
