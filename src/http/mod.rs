@@ -11,6 +11,7 @@ pub mod openapi;
 mod resources;
 mod search;
 mod tokens;
+mod ui;
 pub mod uploads;
 pub mod webhooks;
 
@@ -57,6 +58,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/v1/jobs/{id}/cancel", post(jobs::cancel))
         .route("/api/v1/jobs/{id}/retry", post(jobs::retry))
         .route("/api/v1/jobs/{id}/result", get(jobs::result))
+        .merge(ui::routes())
         .route(
             "/api/v1/webhooks",
             get(webhooks::list).post(webhooks::create),

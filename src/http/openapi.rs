@@ -658,6 +658,37 @@ fn build() -> OpenApi {
                 .response("200", empty(what)),
         );
     }
+    // The two read-only endpoints of the browser front end (`ui.rs`).
+    paths.add_path_operation(
+        "/api/v1/takes/{id}/media",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("takes")
+            .operation_id(Some("take_media"))
+            .summary(Some("A take's cameras, motions and media per camera, in one answer".to_owned()))
+            .parameter(id_param("take"))
+            .parameter(
+                ParameterBuilder::new()
+                    .name("frames")
+                    .parameter_in(ParameterIn::Query)
+                    .description(Some("`false`: frame counts only, without the frame asset ids"))
+                    .schema(Some(ObjectBuilder::new().schema_type(Type::Boolean))),
+            )
+            .response(
+                "200",
+                empty("`take`, `cameras`, `motions`, `views` (per camera: its `video`, or the `frames` of its image sequence in name order), `assets` (all but frames), `thumbnail`"),
+            )
+            .response("404", problem_response("No such take")),
+    );
+    paths.add_path_operation(
+        "/api/v1/access",
+        vec![HttpMethod::Get],
+        OperationBuilder::new()
+            .tag("tokens")
+            .operation_id(Some("access"))
+            .summary(Some("Whether anonymous read is on and what the presented token may do (always 200)".to_owned()))
+            .response("200", empty("`anonymous_read`, `token` (`none`, `valid` or `invalid`), `scope` (the highest granted)")),
+    );
     paths.add_path_operation(
         "/api/v1/jobs/{id}/cancel",
         vec![HttpMethod::Post],

@@ -19,4 +19,5 @@ mod s3;
 mod search;
 mod synth;
 mod tus;
+mod ui;
 mod webhooks;
