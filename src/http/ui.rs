@@ -6,13 +6,17 @@
 //! read-only and editing without provoking a 401). It serves no path that is not in the list, so a
 //! request can never name a file on disk; it writes nothing.
 
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
 use axum::Json;
 use axum::Router;
 use axum::extract::State;
-use axum::http::{HeaderMap, HeaderValue, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 use store::model::{AssetData, AssetKind, CameraData, MotionInfo, TakeData};
 use store::{Entity, ListFilter, Record};
 use uuid::Uuid;
@@ -133,9 +137,24 @@ async fn file_bytes(file: &StaticFile) -> Vec<u8> {
     file.bytes.to_vec()
 }
 
-async fn serve_file(file: &StaticFile) -> Response {
-    let mut response = file_bytes(file).await.into_response();
+async fn serve_file(file: &StaticFile, headers: &HeaderMap) -> Response {
+    let bytes = file_bytes(file).await;
+    // A validator, so that a reload costs a 304 (and the browser keeps its compiled modules).
+    let digest = Sha256::digest(&bytes);
+    let etag = format!("\"{}\"", hex16(&digest));
+    let fresh = headers
+        .get(header::IF_NONE_MATCH)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.split(',').any(|t| t.trim() == etag));
+    let mut response = if fresh {
+        StatusCode::NOT_MODIFIED.into_response()
+    } else {
+        bytes.into_response()
+    };
     let h = response.headers_mut();
+    if let Ok(v) = HeaderValue::from_str(&etag) {
+        h.insert(header::ETAG, v);
+    }
     h.insert(
         header::CONTENT_TYPE,
         HeaderValue::from_static(file.media_type),
@@ -145,18 +164,25 @@ async fn serve_file(file: &StaticFile) -> Response {
     response
 }
 
+fn hex16(digest: &[u8]) -> String {
+    digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
+
 /// `GET /`: the app's page; every route of the app is a `#/…` fragment of it.
-async fn index() -> Response {
+async fn index(headers: HeaderMap) -> Response {
     match FILES.iter().find(|f| f.path == "index.html") {
-        Some(f) => serve_file(f).await,
+        Some(f) => serve_file(f, &headers).await,
         None => ApiError::not_found("the front end is not built into this server").into_response(),
     }
 }
 
 /// `GET /app/{*path}`: a file of the front end, or a 404 problem.
-async fn asset(axum::extract::Path(path): axum::extract::Path<String>) -> Response {
+async fn asset(
+    axum::extract::Path(path): axum::extract::Path<String>,
+    headers: HeaderMap,
+) -> Response {
     match FILES.iter().find(|f| f.path == path) {
-        Some(f) => serve_file(f).await,
+        Some(f) => serve_file(f, &headers).await,
         None => ApiError::not_found(format!("the front end has no file `{path}`")).into_response(),
     }
 }
@@ -200,6 +226,50 @@ pub struct TakeMedia {
     thumbnail: Option<Uuid>,
 }
 
+/// The asset lists of takes shown recently, so that opening a take again (or its card) does not
+/// list its thousands of frame assets again. An entry is used only while the audit log's newest
+/// entry is the one seen before it was listed: every write of an asset (a PUT, a finished upload,
+/// a patch, a delete, a deleted camera or take) adds an audit entry in its own transaction, in any
+/// process. On PostgreSQL two transactions may commit out of sequence order, so entries also
+/// expire after [`CACHE_TTL`]. Listing a debug build's 7,200 frame records takes 0.2–0.4 s.
+static ASSET_CACHE: Mutex<Vec<CachedAssets>> = Mutex::new(Vec::new());
+const CACHE_TAKES: usize = 8;
+const CACHE_TTL: Duration = Duration::from_secs(30);
+
+struct CachedAssets {
+    /// The server (state) it belongs to: tests run several in one process.
+    server: usize,
+    take: Uuid,
+    audit_seq: i64,
+    at: Instant,
+    assets: Arc<Vec<Record<AssetData>>>,
+}
+
+async fn take_assets(state: &AppState, take: Uuid) -> ApiResult<Arc<Vec<Record<AssetData>>>> {
+    let server = Arc::as_ptr(&state.settings) as usize;
+    let seq = state.store.audit_log(1).await?.first().map_or(0, |e| e.seq);
+    let lock = || ASSET_CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(hit) = lock().iter().find(|c| {
+        c.server == server && c.take == take && c.audit_seq == seq && c.at.elapsed() < CACHE_TTL
+    }) {
+        return Ok(hit.assets.clone());
+    }
+    let assets = Arc::new(all_of_take::<AssetData>(state, take).await?);
+    let mut cache = lock();
+    cache.retain(|c| !(c.server == server && c.take == take) && c.at.elapsed() < CACHE_TTL);
+    if cache.len() >= CACHE_TAKES {
+        cache.remove(0);
+    }
+    cache.push(CachedAssets {
+        server,
+        take,
+        audit_seq: seq,
+        at: Instant::now(),
+        assets: assets.clone(),
+    });
+    Ok(assets)
+}
+
 /// Every record of a take's collection, following the cursor.
 async fn all_of_take<T: Entity>(state: &AppState, take: Uuid) -> ApiResult<Vec<Record<T>>> {
     let filter = ListFilter {
@@ -227,12 +297,12 @@ async fn media(
     let take = state.store.get::<TakeData>(id).await?;
     let cameras = all_of_take::<CameraData>(&state, id).await?;
     let motions = all_of_take::<MotionInfo>(&state, id).await?;
-    let assets = all_of_take::<AssetData>(&state, id).await?;
+    let assets = take_assets(&state, id).await?;
     Ok(Json(take_media(
         take,
         cameras,
         motions,
-        assets,
+        &assets,
         q.frames.unwrap_or(true),
     )))
 }
@@ -242,7 +312,7 @@ fn take_media(
     take: Record<TakeData>,
     mut cameras: Vec<Record<CameraData>>,
     motions: Vec<Record<MotionInfo>>,
-    assets: Vec<Record<AssetData>>,
+    assets: &[Record<AssetData>],
     with_frames: bool,
 ) -> TakeMedia {
     cameras.sort_by(|a, b| a.data.name.cmp(&b.data.name));
@@ -296,8 +366,9 @@ fn take_media(
             .map(|a| a.id)
     });
     let assets = assets
-        .into_iter()
+        .iter()
         .filter(|a| a.data.kind != AssetKind::ImageSequence)
+        .cloned()
         .collect();
     TakeMedia {
         take,

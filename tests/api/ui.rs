@@ -33,6 +33,18 @@ async fn the_app_and_its_modules_are_served_with_their_types() {
         assert_eq!(r.status(), 200, "{path}");
         assert_eq!(r.headers()["content-type"], media_type, "{path}");
     }
+    // A reload revalidates: the same ETag is a 304 without a body.
+    let first = get("/app/js/app.js").await.unwrap();
+    let etag = first.headers()["etag"].clone();
+    let again = server
+        .client
+        .get(server.url("/app/js/app.js"))
+        .header("if-none-match", etag)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(again.status(), 304);
+    assert!(again.bytes().await.unwrap().is_empty());
     // Unknown files, and attempts to leave the list, are 404 problems.
     for path in [
         "/app/js/nope.js",
@@ -169,6 +181,25 @@ async fn take_media_groups_frames_by_camera_in_name_order() {
         .map(|a| a["name"].as_str().unwrap())
         .collect();
     assert_eq!(others, ["notes.txt"]);
+    // A new frame shows at once (the server keeps a take's asset list while nothing was written).
+    let bytes = b"one more frame";
+    let r = server
+        .client
+        .put(server.url(&format!(
+            "/api/v1/takes/{take}/assets/cam_01.000003.png?kind=image-sequence&camera={cam}"
+        )))
+        .bearer_auth(&server.admin)
+        .header("x-checksum-sha256", sha256_hex(bytes))
+        .header("content-type", "image/png")
+        .body(bytes.to_vec())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let (_, media) = server
+        .get_json(&format!("/api/v1/takes/{take}/media"), &server.admin)
+        .await;
+    assert_eq!(media["views"][0]["frame_count"], 4, "{media}");
     // Cards ask for counts only.
     let (_, light) = server
         .get_json(
@@ -177,6 +208,6 @@ async fn take_media_groups_frames_by_camera_in_name_order() {
         )
         .await;
     assert!(light["views"][0].get("frames").is_none(), "{light}");
-    assert_eq!(light["views"][0]["frame_count"], 3);
+    assert_eq!(light["views"][0]["frame_count"], 4);
     server.stop().await;
 }
