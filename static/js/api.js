@@ -46,7 +46,10 @@ const prefetched = new Map(); // 'json ' | 'text ' + path → promise, taken by 
 export function prefetch(path, as = 'json') {
   const key = `${as} ${path}`;
   if (prefetched.has(key)) return prefetched.get(key);
-  const p = request(path).then((r) => (as === 'json' ? r.json() : r.text()));
+  // index.html may have asked already (only with the token this module also sends).
+  const early = window.orchesisEarly && window.orchesisEarly[path];
+  if (early) delete window.orchesisEarly[path];
+  const p = (early ? early.then(check) : request(path)).then((r) => (as === 'json' ? r.json() : r.text()));
   p.catch(() => {});
   prefetched.set(key, p);
   setTimeout(() => { if (prefetched.get(key) === p) prefetched.delete(key); }, 5000);

@@ -25,7 +25,9 @@ export class StaffView {
     this.motion = motion;
     this.clock = clock;
     this.highlights = highlights;
-    this.el = h('div', { class: 'staff', tabindex: '0', role: 'group', 'aria-label': 'Labanotation staff; click a symbol to go to it', dataset: { frame: '-1', wanted: '0' } });
+    this.el = h('div', { class: 'staff', tabindex: '0', role: 'group', dataset: { frame: '-1', wanted: '0' },
+      'aria-label': 'Labanotation staff, read upwards. Click a symbol to go to it; with the staff focused, ↑ and ↓ go to the next and previous symbol.',
+      onkeydown: (ev) => this.key(ev) });
     this.ready = this.load().catch((e) => {
       this.el.append(h('p', { class: 'error' }, `The score could not be shown: ${e.message || e}`));
     });
@@ -45,7 +47,9 @@ export class StaffView {
     this.beats = (height - MARGIN - FOOT_PX) / BEAT_PX;
     this.y0 = MARGIN + this.beats * BEAT_PX;
     this.beatMs = 60000 / score.tempo.bpm;
-    const overlay = svgEl('svg', { class: 'overlay', width, height, viewBox: `0 0 ${width} ${height}` });
+    // The targets are for the pointer; the keyboard walks the same symbols with ↑/↓ (600
+    // buttons in the tab order would bury everything after the staff).
+    const overlay = svgEl('svg', { class: 'overlay', width, height, viewBox: `0 0 ${width} ${height}`, 'aria-hidden': 'true' });
     const columns = score.columns.length ? score.columns : ['left_support', 'right_support'];
     this.rects = [];
     // Holds after direction signs, and only over their circle, so that neither hides the other.
@@ -58,8 +62,7 @@ export class StaffView {
       const r = svgEl('rect', {
         class: 'sym', x: MARGIN + i * COL_PX,
         y: hold ? bottom - 12 : this.y(sym.start_beat + sym.dur_beats),
-        width: COL_PX, height: hold ? 12 : sym.dur_beats * BEAT_PX, role: 'button',
-        'aria-label': `${sym.part} ${sym.dir} ${sym.level} at ${(sym.t_start_ms / 1000).toFixed(2)} s`,
+        width: COL_PX, height: hold ? 12 : sym.dur_beats * BEAT_PX,
       });
       r.dataset.part = sym.part;
       r.dataset.kind = sym.kind;
@@ -84,6 +87,18 @@ export class StaffView {
   }
 
   y(beat) { return this.y0 - beat * BEAT_PX; }
+
+  /** ↑/↓: the next or previous symbol start (any column). */
+  key(ev) {
+    if (!this.score || (ev.key !== 'ArrowUp' && ev.key !== 'ArrowDown')) return;
+    ev.preventDefault();
+    const now = this.clock.time * 1000 + 0.5;
+    const starts = [...new Set(this.score.symbols.map((s) => s.t_start_ms))].sort((a, b) => a - b);
+    const t = ev.key === 'ArrowUp' ? starts.find((s) => s > now + 1) : [...starts].reverse().find((s) => s < now - 1);
+    if (t === undefined) return;
+    this.clock.pause();
+    this.clock.seek(t / 1000);
+  }
 
   setHighlights(list) {
     this.highlights = list;

@@ -7,8 +7,8 @@ import { h, mount, field, fmtSecs, fmtBytes, debounce, errorText } from './dom.j
 import { link, replaceParams } from './router.js';
 import { Clock, bindKeys } from './player.js';
 import { ImageSequenceView, VideoView } from './views.js';
-import { SkeletonView } from './skeleton3d.js';
 import { StaffView } from './staff.js';
+import { SkeletonView } from './skeleton3d.js';
 import { UploadPanel } from './upload.js';
 import { JobsPanel } from './jobs.js';
 
@@ -129,23 +129,31 @@ async function buildPlayer(box, { take, motions, cameras, mediaP }, params) {
   } else {
     stage.append(h('p', { class: 'muted staff' }, motion ? 'The score is being written (notate job).' : 'No score without a motion.'));
   }
-  const motionData = await motionJson.then((m) => { performance.mark('take-motion'); return m; }).catch((e) => { slot3d.replaceWith(h('p', { class: 'error' }, errorText(e))); return null; });
-  if (motionData) {
-    parts.skeleton = new SkeletonView(motionData, cameras, clock);
-    slot3d.replaceWith(parts.skeleton.el);
-    parts.skeleton.fit();
-    performance.mark('take-skeleton');
-  } else if (!motion) {
-    slot3d.replaceWith(h('p', { class: 'muted scene3d' }, 'No motion yet: upload a mocap file (or wait for its import).'));
-  }
-  const media = await mediaP;
-  // Image sequences may be longer than the motion: the clock spans the longest.
-  const longest = Math.max(frames, ...media.views.map((v) => v.frame_count));
-  if (longest > frames) { clock.duration = longest / fps; clock.emit(); }
-  views.push(...media.views.map((v) => (v.video ? new VideoView(v, clock) : new ImageSequenceView(v, clock))));
-  mount(viewGrid, views.length ? views.map((v) => v.el) : h('p', { class: 'muted' }, 'No camera media yet: drop videos or image folders onto the take.'));
+  // three.js (2 MB) is compiled only when there is a skeleton to show, and beside the requests.
+  // The 3D view and the camera views come up side by side: frames load while the motion does.
+  const skeletonDone = (async () => {
+    const motionData = await motionJson.then((m) => { performance.mark('take-motion'); return m; }).catch((e) => { slot3d.replaceWith(h('p', { class: 'error' }, errorText(e))); return null; });
+    if (motionData) {
+      parts.skeleton = new SkeletonView(motionData, cameras, clock);
+      slot3d.replaceWith(parts.skeleton.el);
+      parts.skeleton.fit();
+      performance.mark('take-skeleton');
+    } else if (!motion) {
+      slot3d.replaceWith(h('p', { class: 'muted scene3d' }, 'No motion yet: upload a mocap file (or wait for its import).'));
+    }
+  })();
+  const viewsDone = (async () => {
+    const media = await mediaP;
+    // Image sequences may be longer than the motion: the clock spans the longest.
+    const longest = Math.max(frames, ...media.views.map((v) => v.frame_count));
+    if (longest > frames) { clock.duration = longest / fps; clock.emit(); }
+    views.push(...media.views.map((v) => (v.video ? new VideoView(v, clock) : new ImageSequenceView(v, clock))));
+    mount(viewGrid, views.length ? views.map((v) => v.el) : h('p', { class: 'muted' }, 'No camera media yet: drop videos or image folders onto the take.'));
+    await Promise.all(views.map((v) => v.firstFrame.catch(() => {})));
+  })();
   await Promise.all([
-    ...views.map((v) => v.firstFrame.catch(() => {})),
+    skeletonDone,
+    viewsDone,
     parts.staff ? parts.staff.ready.catch((e) => parts.staff.el.append(h('p', { class: 'error' }, errorText(e)))) : null,
   ]);
   clock.emit();
