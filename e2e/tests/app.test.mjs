@@ -136,10 +136,28 @@ test('upload the image-sequence take folder and a BVH whose tus upload is interr
   await page.reload();
   await page.waitForSelector('[data-unfinished="1"]');
   assert.match(await page.textContent('[data-unfinished]'), /arm-circles\.bvh/);
+  // Dropped again, it resumes; slowed down here so that it can be paused and resumed by hand.
+  await page.route('**/api/v1/uploads/*', async (route) => {
+    if (route.request().method() === 'PATCH') await new Promise((r) => setTimeout(r, 150));
+    return route.fallback();
+  });
   await drop();
+  const li = '.uploads li[data-kind=mocap]';
+  await page.waitForFunction((sel) => Number(document.querySelector(sel)?.dataset.sent) > 0, li);
+  const resumedAfterReload = Number(await page.getAttribute(li, 'data-resumed-from'));
+  assert.ok(resumedAfterReload >= 3 * CHUNK, `resumed after the reload at ${resumedAfterReload}`);
+  await page.click(`${li} button`);
+  await page.waitForSelector(`${li}[data-state=paused]`);
+  await page.waitForTimeout(400);
+  const pausedAt = Number(await page.getAttribute(li, 'data-sent'));
+  await page.waitForTimeout(600);
+  assert.equal(Number(await page.getAttribute(li, 'data-sent')), pausedAt, 'no bytes go up while paused');
+  assert.ok(pausedAt < state.bvh.length);
+  await page.click(`${li} button`);
   const row = await page.waitForSelector('.uploads li[data-kind=mocap][data-state=done]', { timeout: 30000 });
-  const after = await row.evaluate((li) => ({ ...li.dataset }));
-  assert.ok(Number(after.resumedFrom) >= 3 * CHUNK, `resumed after the reload at ${after.resumedFrom}`);
+  await page.unroute('**/api/v1/uploads/*');
+  const after = await row.evaluate((el) => ({ ...el.dataset }));
+  assert.ok(Number(after.resumedFrom) >= pausedAt, `resumed after the pause at ${after.resumedFrom}`);
   const asset = await api.get(`assets/${after.asset}`);
   assert.equal(asset.size, state.bvh.length);
   assert.equal(asset.sha256, (await import('node:crypto')).createHash('sha256').update(state.bvh).digest('hex'));
