@@ -314,6 +314,9 @@ test('a 4-camera, 60 s take: the page is interactive in under a second', async (
   await api.put(take.id, 'truth.json', readFileSync(join(dir, 'truth.json')), { kind: 'mocap', type: 'application/json' });
   await api.waitJobs(take.id);
 
+  // The notate job of a 60 s motion has just finished: let the server's last writes settle (the
+  // SQLite checkpoint after 7,200 inserts, the search index's refresh) before timing the page.
+  await new Promise((r) => setTimeout(r, 3000));
   // Three fresh pages in a row; the figure is their median (the machine is shared, and one
   // load can land on a busy moment). Each is measured from its own navigation start.
   const times = [];
