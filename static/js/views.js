@@ -122,7 +122,7 @@ export class VideoView {
     this.video = h('video', { muted: true, playsInline: true, preload: 'auto', 'aria-label': `Camera ${view.name}` });
     this.video.muted = true;
     this.el = h('figure', { class: 'view', dataset: { view: view.name, kind: 'video', frame: '-1', wanted: '0' } },
-      this.video, h('figcaption', { class: 'label' }, view.name));
+      this.video, h('figcaption', { class: 'label' }, `${view.name} · video`));
     this.firstFrame = this.start().catch((e) => {
       this.el.dataset.error = String(e.message || e);
       this.el.append(h('p', { class: 'error' }, this.el.dataset.error));
