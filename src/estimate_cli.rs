@@ -651,23 +651,42 @@ fn hull_shape(
         .unwrap_or_else(nalgebra::Point3::origin);
     let lo = [c.x - 1.2, c.y - 1.2, -0.05];
     let hi = [c.x + 1.2, c.y + 1.2, 2.4];
-    let hull = vision::hull::carve(
-        cams,
-        masks,
-        &vision::hull::HullOptions {
-            lo,
-            hi,
-            voxel_m: 0.03,
-            levels: 3,
-            min_views: cams.len(),
-        },
-    )
-    .map_err(|e| anyhow::anyhow!("carving the visual hull: {e}"))?;
-    if hull.occupied_count() < 8 {
+    let opts = vision::hull::HullOptions {
+        lo,
+        hi,
+        voxel_m: 0.03,
+        levels: 3,
+        min_views: usize::MAX,
+    };
+    // With four or more views, the union of the hulls that leave one camera out: a voxel is kept
+    // when all views but one see it as foreground, so a prop hiding the performer from one camera
+    // does not carve the body away (the silhouette term trims its worst view likewise).
+    let subsets: Vec<Vec<usize>> = if cams.len() >= 4 {
+        (0..cams.len())
+            .map(|skip| (0..cams.len()).filter(|&i| i != skip).collect())
+            .collect()
+    } else {
+        vec![(0..cams.len()).collect()]
+    };
+    let hulls: Vec<vision::hull::VisualHull> = subsets
+        .par_iter()
+        .map(|idx| {
+            let c: Vec<vision::Camera> = idx.iter().map(|&i| cams[i].clone()).collect();
+            let m: Vec<vision::raster::Mask> = idx.iter().map(|&i| masks[i].clone()).collect();
+            vision::hull::carve(&c, &m, &opts)
+        })
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("carving the visual hull: {e}"))?;
+    if hulls.iter().map(|h| h.occupied_count()).max().unwrap_or(0) < 8 {
         return Ok(None);
     }
     TopoFrame::from_field(
-        |p| hull.field(p),
+        |p| {
+            hulls
+                .iter()
+                .map(|h| h.field(p))
+                .fold(f64::NEG_INFINITY, f64::max)
+        },
         nalgebra::Point3::from(lo),
         nalgebra::Point3::from(hi),
         0.045,
@@ -684,7 +703,20 @@ pub fn estimate(args: crate::config::EstimateArgs) -> anyhow::Result<()> {
             .collect()
     });
     let take = load_take(&args.take, views.as_deref())?;
-    let weights = weights_without(&args.without)?;
+    let mut weights = weights_without(&args.without)?;
+    if let Some(w) = &args.weights {
+        if w.len() != 4 || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            bail!("--weights must be four numbers ≥ 0, got {w:?}");
+        }
+        let off = weights_without(&args.without)?;
+        let on = |x: f64, base: f64| if base == 0.0 { 0.0 } else { x };
+        weights = CostWeights {
+            silhouette: on(w[0], off.silhouette),
+            edge: on(w[1], off.edge),
+            topology: on(w[2], off.topology),
+            keypoints: on(w[3], off.keypoints),
+        };
+    }
     let settings = Settings {
         tracker: TrackerOptions {
             seed: args.seed,

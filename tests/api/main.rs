@@ -10,6 +10,7 @@ mod crash;
 mod crash_jobs;
 mod deploy;
 mod download;
+mod estimate;
 mod interop;
 mod job_retry;
 mod jobs;

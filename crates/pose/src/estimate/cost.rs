@@ -31,11 +31,15 @@ pub struct CostWeights {
 }
 
 impl Default for CostWeights {
+    /// Silhouette and edges always, keypoints when a take has them. The topology term is off by
+    /// default: on the synthetic takes it was measured on (see the README), weight 0.1 made MPJPE
+    /// 2 mm worse and weight 0.3 28 mm worse, while its per-frame hull and eigenbasis doubled the
+    /// time per frame; turn it on with `--weights`.
     fn default() -> Self {
         CostWeights {
             silhouette: 1.0,
             edge: 0.5,
-            topology: 0.3,
+            topology: 0.0,
             keypoints: 1.0,
         }
     }

@@ -60,7 +60,7 @@ impl Default for TrackerOptions {
             seed: 1,
             adaptive: true,
             weights: CostWeights::default(),
-            fixed_particles: 300,
+            fixed_particles: 500,
             fixed_layers: 10,
             part_particles: 40,
             part_layers: 6,
@@ -205,7 +205,8 @@ impl Tracker {
         }
     }
 
-    /// The temporal prior: constant velocity, damped.
+    /// The temporal prior: constant velocity, damped by half. (Carrying the pelvis's velocity in
+    /// full, with twice the yaw step, was tried: 64 mm instead of 40 on the tuning take.)
     fn predict(&self) -> Vec<f64> {
         let last = &self.history[self.history.len() - 1];
         let mut x = last.clone();
