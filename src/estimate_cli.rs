@@ -703,20 +703,23 @@ pub fn estimate(args: crate::config::EstimateArgs) -> anyhow::Result<()> {
             .collect()
     });
     let take = load_take(&args.take, views.as_deref())?;
-    let mut weights = weights_without(&args.without)?;
-    if let Some(w) = &args.weights {
-        if w.len() != 4 || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
-            bail!("--weights must be four numbers ≥ 0, got {w:?}");
+    let base = match &args.weights {
+        None => CostWeights::default(),
+        Some(w) => {
+            if w.len() != 4 || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+                bail!(
+                    "--weights takes four numbers ≥ 0 (silhouette, edge, topology, keypoints), got {w:?}"
+                );
+            }
+            CostWeights {
+                silhouette: w[0],
+                edge: w[1],
+                topology: w[2],
+                keypoints: w[3],
+            }
         }
-        let off = weights_without(&args.without)?;
-        let on = |x: f64, base: f64| if base == 0.0 { 0.0 } else { x };
-        weights = CostWeights {
-            silhouette: on(w[0], off.silhouette),
-            edge: on(w[1], off.edge),
-            topology: on(w[2], off.topology),
-            keypoints: on(w[3], off.keypoints),
-        };
-    }
+    };
+    let weights = weights_without(base, &args.without)?;
     let settings = Settings {
         tracker: TrackerOptions {
             seed: args.seed,
@@ -768,9 +771,9 @@ pub fn estimate(args: crate::config::EstimateArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Cost weights with the named terms switched off.
-pub fn weights_without(without: &[String]) -> anyhow::Result<CostWeights> {
-    let mut w = CostWeights::default();
+/// `base` with the named terms switched off.
+pub fn weights_without(base: CostWeights, without: &[String]) -> anyhow::Result<CostWeights> {
+    let mut w = base;
     for t in without {
         match t.as_str() {
             "silhouette" | "sil" => w.silhouette = 0.0,
