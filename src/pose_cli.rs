@@ -67,6 +67,14 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 /// capture"): `take.json`, `calibration.toml` (Pose2Sim), per camera a PNG sequence or an H.264
 /// MP4 and a clean background plate, optionally OpenPose BODY_25 keypoints, and `truth.json`.
 pub fn synth(args: SynthArgs) -> anyhow::Result<()> {
+    let out = synth_take(args)?;
+    println!("{}", out.display());
+    Ok(())
+}
+
+/// Films the take [`synth`] describes and returns its directory, printing nothing on stdout
+/// (progress goes to stderr), for callers that speak JSON there, such as `bench estimate`.
+pub fn synth_take(args: SynthArgs) -> anyhow::Result<std::path::PathBuf> {
     use rayon::prelude::*;
     let (width, height) = parse_size(&args.size)?;
     anyhow::ensure!(
@@ -251,8 +259,7 @@ pub fn synth(args: SynthArgs) -> anyhow::Result<()> {
         &out.join("take.json"),
         &(serde_json::to_string_pretty(&take)? + "\n"),
     )?;
-    println!("{}", out.display());
-    Ok(())
+    Ok(out.clone())
 }
 
 /// The body's proportions and motion, and a name for the take's notes.

@@ -42,7 +42,7 @@ pub fn run(quick: bool) -> anyhow::Result<Vec<Record>> {
     let Command::Synth(args) = cli.command else {
         unreachable!("parsed a synth command")
     };
-    crate::pose_cli::synth(args)?;
+    crate::pose_cli::synth_take(args)?;
     let take = load_take(&take_dir, None)?;
     let (_, truth) = crate::motion_cli::read_file(&take_dir.join("truth.json"), None)?;
     let mut out = Vec::new();
