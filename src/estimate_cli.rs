@@ -128,10 +128,7 @@ pub fn load_take(root: &Path, views: Option<&[String]>) -> anyhow::Result<Take> 
         );
     }
     let options = media::source::SourceOptions {
-        fps: Some(
-            media::Fps::new((take.fps * 1000.0).round() as u64, 1000)
-                .map_err(|e| anyhow::anyhow!("fps {}: {e}", take.fps))?,
-        ),
+        fps: Some(crate::pose_cli::fps_rational(take.fps)?),
         ffmpeg: None,
     };
     let mut cameras = Vec::new();
@@ -463,7 +460,7 @@ pub fn estimate_take(take: &Take, settings: &Settings) -> anyhow::Result<Estimat
         .max_frames
         .map_or(take.frames, |m| m.min(take.frames));
     let opts = media::source::SourceOptions {
-        fps: Some(media::Fps::new((take.fps * 1000.0).round() as u64, 1000)?),
+        fps: Some(crate::pose_cli::fps_rational(take.fps)?),
         ffmpeg: None,
     };
     // Working resolution: about 120 pixels on the short side unless told.
@@ -788,7 +785,7 @@ pub fn weights_without(base: CostWeights, without: &[String]) -> anyhow::Result<
     Ok(w)
 }
 
-/// Writes the motion JSON and, beside it, `NAME.report.json` with per-frame, per-joint confidence,
+/// Writes the motion JSON and, beside it, `NAME.report.json` with a confidence per frame and joint (today the same for every joint of a frame),
 /// evaluations and cost terms.
 pub fn write_outputs(out: &Path, est: &Estimated, settings: &Settings) -> anyhow::Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {

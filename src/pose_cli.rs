@@ -339,7 +339,8 @@ fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
 }
 
 /// The exact rational of a frame rate: whole rates as n/1, NTSC rates as n·1000/1001.
-fn fps_rational(fps: f64) -> anyhow::Result<media::Fps> {
+/// The exact rational rate of `fps`: whole rates, NTSC's `N·1000/1001`, else millihertz.
+pub(crate) fn fps_rational(fps: f64) -> anyhow::Result<media::Fps> {
     let whole = fps.round();
     let ntsc = (fps * 1.001).round();
     let r = if (fps - whole).abs() < 1e-9 {

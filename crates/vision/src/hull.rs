@@ -17,7 +17,7 @@
 use nalgebra::Point3;
 use rayon::prelude::*;
 
-use crate::camera::{BrownConrady, NEAR_M};
+use crate::raster::Projector;
 use crate::{Camera, Mask, VisionError};
 
 /// Largest number of finest voxels a hull may have (a 640 × 640 × 640 grid).
@@ -224,13 +224,7 @@ impl VisualHull {
 /// One camera unpacked for the voxel loops: a rotation matrix rather than nalgebra's quaternion
 /// (half the multiplications), its mask and the mask's summed-area table.
 struct View<'a> {
-    r: [[f64; 3]; 3],
-    t: [f64; 3],
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    lens: BrownConrady,
+    proj: Projector,
     /// Pixels added on each side of a projected box (see the module notes).
     margin_px: f64,
     width: i64,
@@ -242,9 +236,6 @@ struct View<'a> {
 
 impl<'a> View<'a> {
     fn new(cam: &Camera, mask: &'a Mask) -> View<'a> {
-        let m = cam.camera_from_world.rotation.to_rotation_matrix();
-        let m = m.matrix();
-        let t = cam.camera_from_world.translation.vector;
         let (w, h) = (mask.width() as usize, mask.height() as usize);
         let mut sat = vec![0u32; (w + 1) * (h + 1)];
         for y in 0..h {
@@ -255,17 +246,7 @@ impl<'a> View<'a> {
             }
         }
         View {
-            r: [
-                [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
-                [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
-                [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
-            ],
-            t: [t.x, t.y, t.z],
-            fx: cam.fx_px(),
-            fy: cam.fy_px(),
-            cx: cam.k[(0, 2)],
-            cy: cam.k[(1, 2)],
-            lens: cam.distortion,
+            proj: Projector::new(cam),
             margin_px: if cam.distortion.is_zero() { 1e-6 } else { 0.5 },
             width: i64::from(mask.width()),
             height: i64::from(mask.height()),
@@ -276,33 +257,17 @@ impl<'a> View<'a> {
 
     #[inline]
     fn camera(&self, p: [f64; 3]) -> [f64; 3] {
-        let r = &self.r;
-        [
-            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.t[0],
-            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.t[1],
-            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.t[2],
-        ]
+        self.proj.camera(&Point3::new(p[0], p[1], p[2]))
     }
 
-    /// A world direction in the camera frame.
     #[inline]
     fn rotate(&self, d: [f64; 3]) -> [f64; 3] {
-        let r = &self.r;
-        [
-            r[0][0] * d[0] + r[0][1] * d[1] + r[0][2] * d[2],
-            r[1][0] * d[0] + r[1][1] * d[1] + r[1][2] * d[2],
-            r[2][0] * d[0] + r[2][1] * d[1] + r[2][2] * d[2],
-        ]
+        self.proj.rotate(d)
     }
 
-    /// Distorted pixel coordinates of a camera-frame point, as [`Camera::project_camera`].
     #[inline]
     fn pixel(&self, p: [f64; 3]) -> Option<(f64, f64)> {
-        if p[2].partial_cmp(&NEAR_M) != Some(std::cmp::Ordering::Greater) {
-            return None;
-        }
-        let (x, y) = self.lens.distort_normalized(p[0] / p[2], p[1] / p[2]);
-        Some((self.fx * x + self.cx, self.fy * y + self.cy))
+        self.proj.pixel(p)
     }
 
     /// Foreground pixels in columns `x0..=x1`, rows `y0..=y1` (inside the image).

@@ -274,8 +274,9 @@ impl Vert {
 }
 
 /// The camera unpacked into plain numbers for the per-vertex loop (a rotation matrix rather than
-/// nalgebra's quaternion, which costs twice the multiplications).
-struct Projector {
+/// nalgebra's quaternion, which costs twice the multiplications). The visual hull projects its
+/// voxels through it too.
+pub(crate) struct Projector {
     r: [[f64; 3]; 3],
     t: [f64; 3],
     fx: f64,
@@ -286,7 +287,7 @@ struct Projector {
 }
 
 impl Projector {
-    fn new(cam: &Camera) -> Projector {
+    pub(crate) fn new(cam: &Camera) -> Projector {
         let m = cam.camera_from_world.rotation.to_rotation_matrix();
         let m = m.matrix();
         let t = cam.camera_from_world.translation.vector;
@@ -306,13 +307,34 @@ impl Projector {
     }
 
     #[inline]
-    fn camera(&self, p: &Point3<f64>) -> [f64; 3] {
+    pub(crate) fn camera(&self, p: &Point3<f64>) -> [f64; 3] {
         let r = &self.r;
         [
             r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + self.t[0],
             r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + self.t[1],
             r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + self.t[2],
         ]
+    }
+
+    /// A world direction in the camera frame.
+    #[inline]
+    pub(crate) fn rotate(&self, d: [f64; 3]) -> [f64; 3] {
+        let r = &self.r;
+        [
+            r[0][0] * d[0] + r[0][1] * d[1] + r[0][2] * d[2],
+            r[1][0] * d[0] + r[1][1] * d[1] + r[1][2] * d[2],
+            r[2][0] * d[0] + r[2][1] * d[1] + r[2][2] * d[2],
+        ]
+    }
+
+    /// Distorted pixel coordinates of a camera-frame point, as [`Camera::project_camera`].
+    #[inline]
+    pub(crate) fn pixel(&self, p: [f64; 3]) -> Option<(f64, f64)> {
+        if p[2].partial_cmp(&NEAR_M) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        let (x, y) = self.lens.distort_normalized(p[0] / p[2], p[1] / p[2]);
+        Some((self.fx * x + self.cx, self.fy * y + self.cy))
     }
 
     #[inline]

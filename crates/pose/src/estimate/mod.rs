@@ -164,8 +164,7 @@ impl Tracker {
                 initialised = true;
                 self.initialise(&cost, &mut rng, &mut evaluations)
             }
-            Some(last) => {
-                let _ = last;
+            Some(_) => {
                 let predicted = self.predict();
                 self.search(
                     &cost,
@@ -301,7 +300,7 @@ impl Tracker {
         rng: &mut SplitMix64,
         evaluations: &mut usize,
     ) -> (Vec<f64>, f64) {
-        let centre = silhouette_centre(&self.views, cost.observations);
+        let centre = silhouette_centre_of(&self.cameras(), cost.observations);
         let rest = self.body.skeleton().rest_positions()[J::HIPS];
         let dofs = self.space.dofs();
         let idx = |name: &str| dofs.iter().position(|d| d.name == name);
@@ -333,7 +332,8 @@ impl Tracker {
         best
     }
 
-    /// Per-joint confidence from how well the estimate explains the silhouettes.
+    /// Confidence per joint from how well the estimate explains the silhouettes: one value for the
+    /// frame, given to every joint (the particle spread per part would tell joints apart; not yet).
     fn confidence(&self, terms: &Terms) -> Vec<f64> {
         let fit = (1.0 - terms.silhouette / self.options.lost_silhouette).clamp(0.0, 1.0);
         vec![fit; self.body.skeleton().joints().len()]
@@ -347,23 +347,28 @@ fn terms_of(space: &Space, cost: &FrameCost<'_>, x: &[f64]) -> Terms {
     cost.terms(&mut s)
 }
 
-/// The point closest (least squares) to every view's ray through its silhouette's centroid.
-fn silhouette_centre(views: &[View], obs: &[ViewObservation]) -> Option<Point3<f64>> {
+/// The point closest to every view's ray through its silhouette's centroid (roughly the body's
+/// centre of volume), or None with fewer than two non-empty silhouettes.
+pub fn silhouette_centre_of<C: std::borrow::Borrow<vision::Camera>>(
+    cameras: &[C],
+    obs: &[ViewObservation],
+) -> Option<Point3<f64>> {
     let mut a = nalgebra::Matrix3::<f64>::zeros();
     let mut b = Vector3::<f64>::zeros();
     let mut rays = 0;
-    for (v, o) in views.iter().zip(obs) {
+    for (cam, o) in cameras.iter().zip(obs) {
+        let cam = cam.borrow();
         if o.inside.is_empty() {
             continue;
         }
-        let w = v.camera.width as usize;
+        let w = cam.width as usize;
         let (mut sx, mut sy) = (0.0, 0.0);
         for &(i, _) in &o.inside {
             sx += (i as usize % w) as f64;
             sy += (i as usize / w) as f64;
         }
         let n = o.inside.len() as f64;
-        let (origin, dir) = v.camera.pixel_ray_world(Point2::new(sx / n, sy / n));
+        let (origin, dir) = cam.pixel_ray_world(Point2::new(sx / n, sy / n));
         let d = dir.into_inner();
         let p = nalgebra::Matrix3::identity() - d * d.transpose();
         a += p;
@@ -374,19 +379,6 @@ fn silhouette_centre(views: &[View], obs: &[ViewObservation]) -> Option<Point3<f
         return None;
     }
     a.try_inverse().map(|inv| Point3::from(inv * b))
-}
-
-#[cfg(test)]
-mod tests;
-
-/// The point closest to every view's ray through its silhouette's centroid (roughly the body's
-/// centre of volume), or None with fewer than two non-empty silhouettes.
-pub fn silhouette_centre_of(
-    cameras: &[vision::Camera],
-    obs: &[ViewObservation],
-) -> Option<Point3<f64>> {
-    let views: Vec<View> = cameras.iter().cloned().map(View::new).collect();
-    silhouette_centre(&views, obs)
 }
 
 /// The performer's height from one frame's silhouettes: in each view, the ray through the top of
@@ -426,3 +418,6 @@ pub fn silhouette_height(cameras: &[vision::Camera], obs: &[ViewObservation]) ->
     tops.sort_by(f64::total_cmp);
     Some(tops[tops.len() / 2])
 }
+
+#[cfg(test)]
+mod tests;
