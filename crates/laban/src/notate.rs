@@ -141,6 +141,19 @@ const SEGMENTS: [(Part, usize, usize, Cross); 10] = [
 ];
 
 /// The five θ bands: place high, high, middle, low, place low.
+/// Inside a movement, a dip in speed under this share of the smaller peak on either side is a stop:
+/// one movement arriving where the next sets off. A half: a smoothstep arrival and departure of
+/// about 450 ms each (one beat at 130 bpm), seen through the 60 ms smoothing of the stop detector,
+/// dips to about 0.44 of its peaks, which a third missed (the sign between was lost).
+const DIP: f64 = 0.5;
+
+/// A hands' keyframe does not cut a segment's column where the segment moves faster than this share
+/// of its movement's peak speed (see [`mid_swing`]). LabanEditor cuts every column at every
+/// keyframe; a direction sign names where a movement goes, not what it passes through, so a cut in
+/// mid-swing wrote a sign for a cell on the way (a move from right-forward to left-forward came
+/// out as forward, then left-forward).
+const MID_SWING: f64 = 0.5;
+
 const BAND_EDGES_DEG: [f64; 6] = [0.0, 22.5, 67.5, 112.5, 157.5, 180.0];
 
 /// A quantised segment: θ band (0..5) and horizontal sector (0..8, 0 = forward, counter-clockwise),
@@ -493,13 +506,20 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
     // one stops, so a sign runs from where its own movement sets off to where it arrives.
     let ls_keyframes = keyframes(&samples, options.keyframe_window, options.keyframe_sigma);
     let (lower_keyframes, pelvis_stops) = lower_body_stops(&samples, &layout, has_hips, motion.fps);
-    let own: Vec<Vec<usize>> = (0..parts.len())
-        .map(|k| segment_stops(&local[k], motion.fps))
+    let speeds: Vec<Vec<f64>> = (0..parts.len())
+        .map(|k| segment_speed(&local[k], motion.fps))
         .collect();
+    let own: Vec<Vec<usize>> = speeds.iter().map(|s| stops(s, 25.0, 10.0)).collect();
     let cuts: Vec<Vec<usize>> = (0..parts.len())
         .map(|k| {
             let mut c = match parts[k].3 {
-                Cross::Body => ls_keyframes.clone(),
+                // Not where this segment is in mid-swing: the cut would write the cell it is
+                // passing through as a sign of its own.
+                Cross::Body => ls_keyframes
+                    .iter()
+                    .copied()
+                    .filter(|&f| !mid_swing(&speeds[k], f))
+                    .collect(),
                 Cross::Standard => lower_keyframes.clone(),
             };
             c.extend(own[k].iter().copied());
@@ -967,7 +987,7 @@ fn contacts(samples: &Samples, has_ankles: bool) -> Option<Vec<(bool, bool)>> {
 
 /// Frames where a movement stops (or starts) in a speed series: the series rises above `hi` and falls
 /// back under `lo` (hysteresis, so tracker noise does not count), the keyframes being the speed minima
-/// at both ends of each run; inside a run, a dip under a third of the smaller of the peaks on either
+/// at both ends of each run; inside a run, a dip under [`DIP`] of the smaller of the peaks on either
 /// side is a stop too (one movement joining the next without a rest).
 fn stops(speed: &[f64], hi: f64, lo: f64) -> Vec<usize> {
     let n = speed.len();
@@ -1003,7 +1023,7 @@ fn stops(speed: &[f64], hi: f64, lo: f64) -> Vec<usize> {
             }
             let before = speed[cut..m].iter().copied().fold(0.0, f64::max);
             let after = speed[m..=end].iter().copied().fold(0.0, f64::max);
-            if speed[m] < before.min(after) / 3.0 {
+            if speed[m] < before.min(after) * DIP {
                 out.push(m);
                 cut = m;
             }
@@ -1022,8 +1042,33 @@ fn stop_kernel(fps: f64) -> Vec<f64> {
 
 /// Stops of one segment: its direction (in its cross) comes to rest after turning faster than 25°/s.
 fn segment_stops(dirs: &[Option<Vector3<f64>>], fps: f64) -> Vec<usize> {
+    stops(&segment_speed(dirs, fps), 25.0, 10.0)
+}
+
+/// Whether a segment turning at `speed` (degrees per second per frame) is in mid-swing at frame
+/// `f`: moving at more than [`MID_SWING`] of the peak speed of the movement `f` lies in (the run of
+/// frames around it above the stops' `lo` of 10°/s). Near either end of a movement it is not.
+fn mid_swing(speed: &[f64], f: usize) -> bool {
+    const LO: f64 = 10.0;
+    if speed[f] < LO {
+        return false;
+    }
+    let mut a = f;
+    while a > 0 && speed[a - 1] >= LO {
+        a -= 1;
+    }
+    let mut b = f;
+    while b + 1 < speed.len() && speed[b + 1] >= LO {
+        b += 1;
+    }
+    let peak = speed[a..=b].iter().copied().fold(0.0, f64::max);
+    speed[f] > MID_SWING * peak
+}
+
+/// How fast one segment turns (degrees per second, smoothed) in each frame.
+fn segment_speed(dirs: &[Option<Vector3<f64>>], fps: f64) -> Vec<f64> {
     let Some(first) = dirs.iter().flatten().next().copied() else {
-        return Vec::new();
+        return vec![0.0; dirs.len()];
     };
     let mut last = first;
     let filled: Vec<Vector3<f64>> = dirs
@@ -1048,7 +1093,7 @@ fn segment_stops(dirs: &[Option<Vector3<f64>>], fps: f64) -> Vec<usize> {
     if speed.len() > 1 {
         speed[0] = speed[1];
     }
-    stops(&speed, 25.0, 10.0)
+    speed
 }
 
 /// Stops of the lower body: the hip centre or either ankle comes to rest after moving faster than

@@ -275,7 +275,11 @@ fn agrees_with_labanotationsuite() {
     // every frame; a single differing frame means the rule or the loader drifted.
     assert!(mean >= 0.999, "agreement {:.2} %", 100.0 * mean);
     assert!(kf >= 0.95, "keyframes {:.1} %", 100.0 * kf);
-    assert!(labels >= 0.9, "keyframe symbols {:.1} %", 100.0 * labels);
+    // Not every keyframe symbol can equal LabanEditor's: the 2° hysteresis keeps the previous cell
+    // near a border, and where a segment is in mid-swing at a keyframe we do not cut its column
+    // (LabanEditor writes the cell it passes through; we write the one it is heading to). 112 of
+    // 128 when this was written; 118 before the mid-swing rule.
+    assert!(labels >= 0.85, "keyframe symbols {:.1} %", 100.0 * labels);
 }
 
 /// LabanotationSuite JSON both ways: every shared file read, written back and read again gives the

@@ -147,14 +147,38 @@ fn occurrences(t: &Truth, part: Part, signs: &[(Pose, f64)]) -> Vec<(f64, f64)> 
         .collect()
 }
 
+/// The archive the notation's stop rules were tuned on, and one generated afresh to check them.
+const TUNING_SEED: u64 = 2026;
+const HELD_OUT_SEED: u64 = 7;
+
 #[test]
 fn typed_queries_find_planted_phrases() {
-    let mut rng = Rng::new(2026);
+    archive(TUNING_SEED);
+}
+
+#[test]
+fn typed_queries_find_planted_phrases_in_a_held_out_archive() {
+    archive(HELD_OUT_SEED);
+}
+
+/// Builds the archive of `seed`, searches it and checks the figures. Motion k's random movement
+/// comes from seed k + 1 for the tuning archive (as when the figures were first measured) and from
+/// a disjoint range for any other.
+fn archive(seed: u64) {
+    let mut rng = Rng::new(seed);
     let phrases: Vec<Phrase> = (0..PHRASES).map(|_| phrase(&mut rng)).collect();
+    let motion_seed = |k: usize| {
+        let base = if seed == TUNING_SEED {
+            0
+        } else {
+            seed * 1_000_000
+        };
+        base + k as u64 + 1
+    };
     // Scores: random movement; phrase i in motions COPIES·i … COPIES·i + COPIES − 1.
     let truths: Vec<Truth> = (0..MOTIONS)
         .map(|k| {
-            let mut r = Rng::new(k as u64 + 1);
+            let mut r = Rng::new(motion_seed(k));
             let mut score = random_score(&mut r, SECONDS);
             let mut tempo_factor = 1.0;
             if k < PHRASES * COPIES {
@@ -219,7 +243,7 @@ fn typed_queries_find_planted_phrases() {
     }
     let (recall, precision, occurrences) = evaluate(&index, &phrases, &truths);
     println!(
-        "retrieval over {MOTIONS} notated motions ({} planted, {occurrences} true occurrences of {PHRASES} queries): \
+        "archive {seed}: retrieval over {MOTIONS} notated motions ({} planted, {occurrences} true occurrences of {PHRASES} queries): \
          recall@10 {recall:.3}, precision of the top hit {precision:.3}",
         PHRASES * COPIES
     );
@@ -235,7 +259,7 @@ fn typed_queries_find_planted_phrases() {
     }
     let (w_recall, w_precision, _) = evaluate(&written, &phrases, &truths);
     println!(
-        "the same over the written scores: recall@10 {w_recall:.3}, precision of the top hit {w_precision:.3}"
+        "archive {seed}: the same over the written scores: recall@10 {w_recall:.3}, precision of the top hit {w_precision:.3}"
     );
     assert!(
         w_recall >= 0.95,
@@ -245,11 +269,7 @@ fn typed_queries_find_planted_phrases() {
         w_precision >= 0.9,
         "precision over written scores {w_precision:.3}"
     );
-    // Over notated motions the target (recall@10 ≥ 0.95) is not reached yet: notation misses or
-    // adds a sign in a phrase now and then, and a 3-sign phrase the notation writes exactly where
-    // the written score has something else outranks a planted copy with one sign wrong. This pins
-    // the figure reached so that it cannot silently fall; see the crate README.
-    assert!(recall >= 0.88, "recall@10 {recall:.3}");
+    assert!(recall >= 0.95, "recall@10 {recall:.3}");
     assert!(precision >= 0.9, "precision of the top hit {precision:.3}");
 }
 
