@@ -364,6 +364,16 @@ pub struct StoreArgs {
     /// standard AWS_* variables), staging uploads in DATA_DIR/blobs. Default: DATA_DIR/blobs.
     #[arg(long, global = true, env = "ORCHESIS_BLOB_URL")]
     pub blob_url: Option<String>,
+    /// Write the whole blocks of tus uploads with O_DIRECT (past the page cache), where the
+    /// filesystem allows it; `false` writes everything through the page cache.
+    #[arg(
+        long,
+        global = true,
+        env = "ORCHESIS_DIRECT_IO",
+        default_value_t = true,
+        action = clap::ArgAction::Set
+    )]
+    pub direct_io: bool,
 }
 
 impl StoreArgs {

@@ -49,6 +49,7 @@ pub async fn open_blobs(
     let config = blob::StoreConfig {
         root: args.blob_dir(),
         min_free_bytes,
+        direct_io: args.direct_io,
     };
     Ok(match args.blob_location().map_err(anyhow::Error::msg)? {
         None => blob::BlobStore::open_local(config)

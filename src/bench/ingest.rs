@@ -11,8 +11,11 @@
 //!   connection each, for a few seconds; the timing fields are over *individual request*
 //!   latencies (`runs` = requests); `requests_per_s`, `p99_ms`.
 //! - `disk_write_fsync`: 1 GiB written sequentially in 8 MiB chunks with an fsync after
-//!   each, as the server does before it acknowledges a chunk; `mb_per_s`. Also
-//!   `mb_per_s_fsync_at_end` (one fsync for the whole file), for comparison.
+//!   each, as the server does before it acknowledges a chunk, twice: through the page cache
+//!   (`mb_per_s_buffered`) and with `O_DIRECT` in 2 MiB requests as uploads write
+//!   (`mb_per_s_direct`, absent where the filesystem refuses it). `mb_per_s` and the timing
+//!   fields are the faster of the two: the disk's speed. Also `mb_per_s_fsync_at_end`
+//!   (buffered, one fsync for the whole file), for comparison.
 //! - `sha256`: hashing 8 MiB in-memory buffers; `mb_per_s`.
 //!
 //! `--quick` uses 64 MiB instead of 1 GiB, one timed run and a one-second read phase.
@@ -35,6 +38,8 @@ use crate::config::{Cli, Command};
 const SUITE: &str = "ingest";
 const CHUNK_BYTES: usize = 8 << 20;
 const READ_CLIENTS: usize = 64;
+/// Request size of the direct disk measurement: the upload path's direct dispatch size.
+const DIRECT_REQUEST_BYTES: usize = 2 << 20;
 
 /// Sizes and run counts for one invocation.
 struct Plan {
@@ -136,11 +141,12 @@ fn sha256_case(plan: &Plan) -> Record {
 fn disk_case(plan: &Plan, dir: &Path) -> anyhow::Result<Record> {
     let chunk = pseudo_random(CHUNK_BYTES, 2);
     let path = dir.join("disk-write-fsync.bin");
+    let chunks = plan.upload_bytes / CHUNK_BYTES;
     let write = |fsync_each: bool| -> anyhow::Result<f64> {
         let start = Instant::now();
         let mut f =
             std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        for _ in 0..plan.upload_bytes / CHUNK_BYTES {
+        for _ in 0..chunks {
             f.write_all(&chunk).context("writing")?;
             if fsync_each {
                 f.sync_all().context("fsync")?;
@@ -152,23 +158,67 @@ fn disk_case(plan: &Plan, dir: &Path) -> anyhow::Result<Record> {
         std::fs::remove_file(&path).context("removing the disk test file")?;
         Ok(ms)
     };
+    // The same bytes through O_DIRECT, as uploads write whole blocks: requests of the store's
+    // direct dispatch size from aligned memory, an fsync after each chunk.
+    let mut aligned = vec![0u8; CHUNK_BYTES + blob::DIRECT_BLOCK];
+    let at = aligned.as_ptr().align_offset(blob::DIRECT_BLOCK);
+    aligned[at..at + CHUNK_BYTES].copy_from_slice(&chunk);
+    let aligned = &aligned[at..at + CHUNK_BYTES];
+    let write_direct = || -> anyhow::Result<Option<f64>> {
+        let start = Instant::now();
+        let Some(f) = blob::open_direct(&path, true) else {
+            return Ok(None);
+        };
+        for c in 0..chunks {
+            for (k, part) in aligned.chunks(DIRECT_REQUEST_BYTES).enumerate() {
+                let offset = (c * CHUNK_BYTES + k * DIRECT_REQUEST_BYTES) as u64;
+                if std::os::unix::fs::FileExt::write_all_at(&f, part, offset).is_err() {
+                    let _ = std::fs::remove_file(&path);
+                    return Ok(None); // the filesystem refuses direct writes after all
+                }
+            }
+            f.sync_all().context("fsync")?;
+        }
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        drop(f);
+        std::fs::remove_file(&path).context("removing the disk test file")?;
+        Ok(Some(ms))
+    };
     write(true)?; // warm-up
     let mut each = Vec::new();
     let mut at_end = Vec::new();
+    let mut direct = Vec::new();
     for _ in 0..plan.runs {
         each.push(write(true)?);
         at_end.push(write(false)?);
+        if let Some(ms) = write_direct()? {
+            direct.push(ms);
+        }
     }
-    let timing = Timing::from_samples(each);
+    let buffered = Timing::from_samples(each);
     let end = Timing::from_samples(at_end);
-    Ok(Record::new(SUITE, "disk_write_fsync", timing)
+    let buffered_mb_s = mb_per_s(plan.upload_bytes, buffered.median_ms);
+    let mut record = Record::new(SUITE, "disk_write_fsync", buffered)
         .with("bytes", plan.upload_bytes)
         .with("chunk_bytes", CHUNK_BYTES)
-        .with("mb_per_s", mb_per_s(plan.upload_bytes, timing.median_ms))
+        .with("mb_per_s_buffered", buffered_mb_s)
         .with(
             "mb_per_s_fsync_at_end",
             mb_per_s(plan.upload_bytes, end.median_ms),
-        ))
+        );
+    // The disk's speed is the faster way of writing to it: the ceiling must not be the slower
+    // path when uploads take the faster one.
+    let mut best = buffered_mb_s;
+    if !direct.is_empty() {
+        let direct = Timing::from_samples(direct);
+        let direct_mb_s = mb_per_s(plan.upload_bytes, direct.median_ms);
+        record = record.with("mb_per_s_direct", direct_mb_s);
+        if direct_mb_s > best {
+            best = direct_mb_s;
+            record.timing = direct;
+        }
+    }
+    Ok(record.with("mb_per_s", best))
 }
 
 /// Starts the server in-process on 127.0.0.1:0 with SQLite in `dir/data`, runs the upload

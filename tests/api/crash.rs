@@ -493,6 +493,7 @@ async fn crash_after_publish_before_record_is_recovered() {
     let blobs = blob::BlobStore::open_local(blob::StoreConfig {
         root: server.data_path().join("blobs"),
         min_free_bytes: 0,
+        direct_io: true,
     })
     .await
     .expect("blob store");

@@ -105,6 +105,7 @@ async fn tus_upload_lands_in_s3_and_downloads_intact() {
         blob::StoreConfig {
             root: staging.path().to_owned(),
             min_free_bytes: 0,
+            direct_io: true,
         },
     )
     .await

@@ -626,6 +626,7 @@ async fn published_but_unrecorded_upload_without_digest_is_recovered() {
     let other = blob::BlobStore::open_local(blob::StoreConfig {
         root: server.data_path().join("blobs"),
         min_free_bytes: 0,
+        direct_io: true,
     })
     .await
     .unwrap();

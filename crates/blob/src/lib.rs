@@ -13,6 +13,7 @@
 //!   [`BlobError::InsufficientStorage`].
 
 mod digest;
+mod direct;
 mod error;
 mod local;
 mod reader;
@@ -28,6 +29,7 @@ use tokio::io::AsyncReadExt as _;
 use tokio::io::AsyncSeekExt as _;
 
 pub use digest::{DigestParseError, Sha256Digest};
+pub use direct::{BLOCK as DIRECT_BLOCK, open_direct};
 pub use error::{BlobError, Result};
 pub use local::LocalStore;
 pub use reader::BlobReader;
@@ -44,6 +46,8 @@ pub struct StoreConfig {
     /// Writes are refused (`InsufficientStorage`) when fewer bytes than this would stay free.
     /// Checked before a write starts and every 32 MiB during it.
     pub min_free_bytes: u64,
+    /// Whether uploads write whole blocks with `O_DIRECT` where the filesystem allows it.
+    pub direct_io: bool,
 }
 
 /// What a completed write or finalised upload produced.

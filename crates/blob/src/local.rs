@@ -33,6 +33,7 @@ struct Inner {
     tmp: PathBuf,
     uploads: PathBuf,
     min_free_bytes: u64,
+    direct_io: bool,
     tmp_counter: AtomicU64,
     stats: StatsCell,
     /// Running SHA-256 per upload, valid for the byte count it records (see `upload.rs`).
@@ -101,6 +102,7 @@ impl LocalStore {
         let StoreConfig {
             root,
             min_free_bytes,
+            direct_io,
         } = config;
         let inner = Inner {
             blobs: root.join("sha256"),
@@ -108,6 +110,7 @@ impl LocalStore {
             uploads: root.join("uploads"),
             root,
             min_free_bytes,
+            direct_io,
             tmp_counter: AtomicU64::new(0),
             stats: StatsCell::default(),
             upload_hashes: Mutex::new(HashMap::new()),
@@ -134,6 +137,11 @@ impl LocalStore {
     /// The configured headroom in bytes.
     pub fn min_free_bytes(&self) -> u64 {
         self.inner.min_free_bytes
+    }
+
+    /// Whether uploads may write with `O_DIRECT` (see `direct.rs`).
+    pub(crate) fn direct_io(&self) -> bool {
+        self.inner.direct_io
     }
 
     /// Where the blob with this digest lives (it may not exist). For tools that need a path,

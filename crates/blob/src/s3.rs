@@ -859,6 +859,7 @@ mod tests {
         let config = StoreConfig {
             root: staging.to_owned(),
             min_free_bytes: 0,
+            direct_io: true,
         };
         Some(S3Store::open(location, config).await.unwrap())
     }

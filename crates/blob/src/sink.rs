@@ -3,22 +3,35 @@
 //! Bytes are gathered into a buffer of at least [`DISPATCH_BYTES`]; each full buffer goes to one
 //! `spawn_blocking` task that writes it while a scoped thread hashes it, so hashing never runs
 //! on an async worker thread, and the next buffer fills while the previous one is written (one
-//! write in flight at most; memory per sink is about twice the larger of chunk and 1 MiB). An
-//! error from a write surfaces on a later call (`write`, `finish`, `into_job`). It owns no path
-//! policy: callers decide where the file lives and what happens after it is synced.
+//! write in flight at most; memory per sink is about twice the larger of a received frame and
+//! 1 MiB). Uploads differ: their hash runs on a [`HashLane`] behind the writes, and where the
+//! filesystem allows, whole blocks bypass the page cache (`direct.rs`) in buffers of
+//! [`DIRECT_DISPATCH_BYTES`]. An error from a write surfaces on a later call (`write`,
+//! `finish`, `into_job`). It owns no path policy: callers decide where the file lives and what
+//! happens after it is synced.
 
 use std::fs::File;
-use std::io::{self, Write as _};
+use std::io;
+use std::os::unix::fs::FileExt as _;
 use std::path::{Path, PathBuf};
 
 use sha2::{Digest as _, Sha256};
 use tokio::task::JoinHandle;
 
+use crate::direct::{Appended, DirectAppender};
 use crate::error::{BlobError, Result, io_err};
 
 /// Buffered bytes that trigger a write. Large enough that a stream of small HTTP frames costs
 /// one blocking task per MiB rather than per frame.
 pub(crate) const DISPATCH_BYTES: usize = 1 << 20;
+
+/// The buffer size for sinks that write whole blocks with `O_DIRECT`: a direct write waits for
+/// the device, which on the disks measured reaches full speed from about 2 MiB per request
+/// (1.1–1.3 GB/s at 1 MiB, 1.4–1.5 GB/s at 2 MiB, no better at 8 MiB, `dd oflag=direct`).
+pub(crate) const DIRECT_DISPATCH_BYTES: usize = 2 << 20;
+
+/// Bytes that may wait for an upload's hash thread.
+const LANE_BYTES: usize = 64 << 20;
 
 /// Buffers at least this large are hashed on a second thread while they are written; for
 /// smaller ones (the tail of a body, small blobs) a thread costs more than it saves.
@@ -81,37 +94,51 @@ impl SpaceWatch {
 /// A running SHA-256 on its own thread, fed the bytes in the order they were written. Used by
 /// uploads: a tus chunk is acknowledged once its bytes are fsynced, and the hash (needed only
 /// when the upload completes) catches up behind, so the acknowledgement waits for
-/// max(write, hash) + fsync rather than hash + fsync. Written by hand on a std thread and a
-/// bounded channel because no crate offers a "hash behind the writer" primitive; the bound
-/// (64 MiB) keeps memory fixed when hashing is slower than the disk.
+/// max(write, hash) + fsync rather than hash + fsync. Buffers are moved to the thread, not
+/// copied, and come back through a second channel for reuse. Written by hand on a std thread
+/// and bounded channels because no crate offers a "hash behind the writer" primitive; the
+/// bound ([`LANE_BYTES`], counted in buffers of the larger dispatch size) keeps memory fixed when hashing is slower than the disk.
 #[derive(Debug)]
 pub(crate) struct HashLane {
     tx: std::sync::mpsc::SyncSender<Vec<u8>>,
+    spare: std::sync::mpsc::Receiver<Vec<u8>>,
     handle: std::thread::JoinHandle<Option<Sha256>>,
 }
-
-/// How many buffers (of about [`DISPATCH_BYTES`]) may wait for the hash thread.
-const LANE_DEPTH: usize = 64;
 
 impl HashLane {
     /// Continues hashing from `start`, which may itself still be catching up (the previous
     /// append's lane): the new thread waits for it, so the next chunk is accepted at once.
     /// `None` if no thread can be started.
     pub(crate) fn spawn(start: crate::local::HashState) -> Option<Self> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(LANE_DEPTH);
+        let depth = LANE_BYTES / DIRECT_DISPATCH_BYTES;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(depth);
+        let (spare_tx, spare) = std::sync::mpsc::sync_channel::<Vec<u8>>(2);
         let handle = std::thread::Builder::new()
             .name("upload-hash".into())
             .spawn(move || {
                 let mut hasher = start.resolve();
-                for buf in rx {
+                for mut buf in rx {
                     if let Some(h) = hasher.as_mut() {
                         h.update(&buf);
                     }
+                    buf.clear();
+                    // Two spares are plenty; the rest are freed.
+                    let _ = spare_tx.try_send(buf);
                 }
                 hasher
             })
             .ok()?;
-        Some(Self { tx, handle })
+        Some(Self { tx, spare, handle })
+    }
+
+    /// Hands `buf` to the hash thread; returns an empty buffer to fill next (a returned one,
+    /// or a new one of `capacity`). `Err` gives `buf` back if the thread is gone.
+    fn send(&self, buf: Vec<u8>, capacity: usize) -> Result<Vec<u8>, Vec<u8>> {
+        self.tx.send(buf).map_err(|e| e.0)?;
+        Ok(self
+            .spare
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(capacity)))
     }
 
     /// Closes the lane; the returned handle yields the hash of everything sent.
@@ -144,6 +171,9 @@ pub(crate) struct Job {
     /// File length implied by the successful writes (start offset plus bytes written).
     pub(crate) written: u64,
     pub(crate) path: PathBuf,
+    /// For uploads: whole blocks go out through `O_DIRECT` (see `direct.rs`); then up to a
+    /// block of accepted bytes may wait in it, written by `sync`.
+    direct: Option<DirectAppender>,
     buf: Vec<u8>,
     error: Option<BlobError>,
     space: SpaceWatch,
@@ -159,33 +189,76 @@ impl Job {
             self.error = Some(e);
             return;
         }
-        match self.write_and_hash() {
-            Ok(()) => self.written += n,
-            Err(e) => {
-                self.hasher = None;
-                self.lane = None;
-                self.error = Some(io_err("write", &self.path, e));
+        let result = if self.lane.is_some() {
+            self.write_to_lane()
+        } else {
+            self.write_and_hash().map(|()| self.written += n)
+        };
+        if let Err(e) = result {
+            self.hasher = None;
+            self.lane = None;
+            self.direct = None;
+            self.error = Some(io_err("write", &self.path, e));
+        }
+    }
+
+    /// Upload path: writes the buffer (direct where it can) and moves it to the hash lane.
+    /// Advances `written` by what reached the file.
+    fn write_to_lane(&mut self) -> io::Result<()> {
+        let capacity = self.buf.capacity().max(DISPATCH_BYTES);
+        let buf = std::mem::take(&mut self.buf);
+        let mut from = 0;
+        if let Some(direct) = &mut self.direct {
+            match direct.append(&self.file, self.written, &buf) {
+                Ok(Appended::Done(end)) => {
+                    self.written = end;
+                    from = buf.len();
+                }
+                Ok(Appended::Refused { from: f, end }) => {
+                    tracing::debug!(path = %self.path.display(), "O_DIRECT refused; writing buffered");
+                    self.direct = None;
+                    self.written = end;
+                    from = f;
+                }
+                Err(e) => {
+                    self.buf = buf;
+                    return Err(e);
+                }
             }
         }
+        if from < buf.len() {
+            if let Err(e) = self.file.write_all_at(&buf[from..], self.written) {
+                self.buf = buf;
+                return Err(e);
+            }
+            self.written += (buf.len() - from) as u64;
+        }
+        let lane = self.lane.as_ref().expect("write_to_lane needs a lane");
+        match lane.send(buf, capacity) {
+            Ok(next) => self.buf = next,
+            Err(buf) => {
+                // The hash thread is gone (it panicked): the upload will be re-hashed from disk,
+                // and the rest of this append is written buffered, in order.
+                self.lane = None;
+                self.buf = buf;
+                self.buf.clear();
+                if let Some(mut direct) = self.direct.take() {
+                    self.written = direct.flush(&self.file, self.written)?;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Writes the buffer while a scoped thread hashes it, so a chunk costs the slower of the
     /// two rather than their sum. Falls back to hashing in line if no thread can be spawned.
     fn write_and_hash(&mut self) -> io::Result<()> {
-        if let Some(lane) = &self.lane {
-            self.file.write_all(&self.buf)?;
-            if lane.tx.send(self.buf.clone()).is_err() {
-                // The hash thread is gone (it panicked): the upload will be re-hashed from disk.
-                self.lane = None;
-            }
-            return Ok(());
-        }
-        let (buf, file) = (&self.buf, &mut self.file);
+        let (buf, file, at) = (&self.buf, &self.file, self.written);
         let Some(hasher) = self.hasher.as_mut() else {
-            return file.write_all(buf);
+            return file.write_all_at(buf, at);
         };
         if buf.len() < PARALLEL_HASH_BYTES {
-            file.write_all(buf)?;
+            file.write_all_at(buf, at)?;
             hasher.update(buf);
             return Ok(());
         }
@@ -193,7 +266,7 @@ impl Job {
             let worker = std::thread::Builder::new()
                 .name("blob-hash".into())
                 .spawn_scoped(s, || hasher.update(buf));
-            let written = file.write_all(buf);
+            let written = file.write_all_at(buf, at);
             let hashed = match worker {
                 Ok(handle) => handle
                     .join()
@@ -210,11 +283,30 @@ impl Job {
         Ok(())
     }
 
-    /// `fsync` of the file's data and metadata.
-    pub(crate) fn sync(&self) -> Result<()> {
+    /// Writes the bytes still held back (a direct append's last partial block), then `fsync`s
+    /// the file's data and metadata.
+    pub(crate) fn sync(&mut self) -> Result<()> {
+        if let Some(direct) = &mut self.direct {
+            match direct.flush(&self.file, self.written) {
+                Ok(end) => self.written = end,
+                Err(e) => {
+                    self.hasher = None;
+                    self.lane = None;
+                    self.direct = None;
+                    return Err(io_err("write", &self.path, e));
+                }
+            }
+        }
         self.file
             .sync_all()
             .map_err(|e| io_err("fsync", &self.path, e))
+    }
+
+    /// Forgets bytes accepted but not yet in the file (before a rollback truncates it).
+    pub(crate) fn discard_unwritten(&mut self) {
+        if let Some(direct) = &mut self.direct {
+            direct.discard();
+        }
     }
 }
 
@@ -231,6 +323,9 @@ enum State {
 pub(crate) struct Sink {
     state: State,
     pending: Vec<u8>,
+    /// Buffered bytes that trigger a write ([`DISPATCH_BYTES`], or
+    /// [`DIRECT_DISPATCH_BYTES`] for direct writes).
+    dispatch_bytes: usize,
     accepted: u64,
     poisoned: bool,
 }
@@ -250,6 +345,7 @@ impl Sink {
             lane: None,
             written: start,
             path,
+            direct: None,
             buf: Vec::new(),
             error: None,
             space,
@@ -257,22 +353,31 @@ impl Sink {
         Self {
             state: State::Idle(Box::new(job)),
             pending: Vec::new(),
+            dispatch_bytes: DISPATCH_BYTES,
             accepted: start,
             poisoned: false,
         }
     }
 
-    /// Like [`Sink::new`], but hashing on a [`HashLane`] behind the writes.
+    /// Like [`Sink::new`], but hashing on a [`HashLane`] behind the writes,
+    /// and with whole blocks written through `direct` when given.
     pub(crate) fn with_lane(
         file: File,
         lane: Option<HashLane>,
+        direct: Option<DirectAppender>,
         start: u64,
         path: PathBuf,
         space: SpaceWatch,
     ) -> Self {
         let mut sink = Self::new(file, None, start, path, space);
         if let State::Idle(job) = &mut sink.state {
+            // Direct writes need the lane: without it the hash is computed from `buf` after a
+            // buffered write, in `write_and_hash`.
+            job.direct = direct.filter(|_| lane.is_some());
             job.lane = lane;
+            if job.direct.is_some() {
+                sink.dispatch_bytes = DIRECT_DISPATCH_BYTES;
+            }
         }
         sink
     }
@@ -330,7 +435,7 @@ impl Sink {
         }
         self.pending.extend_from_slice(data);
         self.accepted += data.len() as u64;
-        if self.pending.len() >= DISPATCH_BYTES {
+        if self.pending.len() >= self.dispatch_bytes {
             self.dispatch().await?;
         }
         Ok(())

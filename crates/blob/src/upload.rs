@@ -15,6 +15,7 @@ use std::str::FromStr;
 use sha2::{Digest as _, Sha256};
 use uuid::Uuid;
 
+use crate::direct::DirectAppender;
 use crate::error::{BlobError, Result, io_err};
 use crate::local::{HashState, LocalStore, blocking, sync_dir};
 use crate::sink::{HashLane, Sink, ensure_space};
@@ -259,7 +260,12 @@ impl UploadArea {
                 _ => None,
             };
             let lane = state.and_then(HashLane::spawn);
-            let sink = Sink::with_lane(file, lane, actual, path, this.store.space_watch());
+            let direct = if this.store.direct_io() {
+                DirectAppender::open(&path)
+            } else {
+                None
+            };
+            let sink = Sink::with_lane(file, lane, direct, actual, path, this.store.space_watch());
             Ok(UploadFile {
                 area: this,
                 id,
@@ -456,8 +462,9 @@ impl UploadFile {
             start_hasher,
             sink,
         } = self;
-        let (job, _write_err) = sink.into_job().await?;
+        let (mut job, _write_err) = sink.into_job().await?;
         blocking(move || {
+            job.discard_unwritten();
             job.file
                 .set_len(start)
                 .map_err(|e| io_err("truncate", &job.path, e))?;
@@ -484,6 +491,7 @@ mod tests {
         let store = LocalStore::open(StoreConfig {
             root: dir.path().to_owned(),
             min_free_bytes: 0,
+            direct_io: true,
         })
         .await
         .unwrap();

@@ -96,7 +96,7 @@ impl BlobWriter {
     ) -> Result<BlobInfo> {
         match self.inner {
             WriterInner::Local { store, sink, temp } => {
-                let job = sink.finish().await?;
+                let mut job = sink.finish().await?;
                 blocking(move || {
                     let len = job.written;
                     if let Some(expected) = expected_len
@@ -147,6 +147,7 @@ mod tests {
         let store = LocalStore::open(StoreConfig {
             root: dir.path().to_owned(),
             min_free_bytes: 0,
+            direct_io: true,
         })
         .await
         .unwrap();

@@ -50,6 +50,7 @@ fn config(root: &Path) -> StoreConfig {
     StoreConfig {
         root: root.to_owned(),
         min_free_bytes: 0,
+        direct_io: true,
     }
 }
 

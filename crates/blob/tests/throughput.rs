@@ -144,6 +144,7 @@ async fn throughput_1gib_in_8mib_chunks() {
     let store = BlobStore::open_local(StoreConfig {
         root: root.clone(),
         min_free_bytes: 1 << 30,
+        direct_io: true,
     })
     .await
     .unwrap();

@@ -355,6 +355,7 @@ async fn append_refused_for_headroom_changes_nothing() {
     let strict = blob::LocalStore::open(blob::StoreConfig {
         root: dir.path().to_owned(),
         min_free_bytes: u64::MAX / 2,
+        direct_io: true,
     })
     .await
     .unwrap()

@@ -12,6 +12,7 @@ pub async fn store(min_free_bytes: u64) -> (tempfile::TempDir, BlobStore) {
     let store = BlobStore::open_local(StoreConfig {
         root: dir.path().to_owned(),
         min_free_bytes,
+        direct_io: true,
     })
     .await
     .unwrap();
@@ -23,6 +24,7 @@ pub async fn reopen(root: &Path) -> LocalStore {
     LocalStore::open(StoreConfig {
         root: root.to_owned(),
         min_free_bytes: 0,
+        direct_io: true,
     })
     .await
     .unwrap()
