@@ -46,7 +46,7 @@ impl Default for CostWeights {
 }
 
 /// The value of each term for one hypothesis (before weighting).
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Terms {
     /// `D_sil`, mean over cameras (0 = perfect overlap).
     pub silhouette: f64,

@@ -72,7 +72,7 @@ impl Default for TrackerOptions {
 }
 
 /// What the tracker reports for one frame.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameEstimate {
     /// Channel frame of the body skeleton.
     pub channels: Vec<f64>,
@@ -87,6 +87,24 @@ pub struct FrameEstimate {
     /// Whether the frame was (re-)initialised rather than tracked from the last.
     pub initialised: bool,
 }
+
+/// All that carries over from one frame to the next inside a [`Tracker`]: its generator and the
+/// last two frames' parameters (the temporal prior). Everything else a tracker holds is made from
+/// its body, cameras and options. A tracker given the state another had after frame `k`
+/// ([`Tracker::restore`]) estimates frame `k + 1` onwards exactly as that one would have, bit for
+/// bit: this is what lets a long estimation stop and resume from a checkpoint.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackerState {
+    /// The generator's state ([`SplitMix64::state`]).
+    pub rng: u64,
+    /// Parameters of the last (at most two) frames, most recent last; empty before the first.
+    pub history: Vec<Vec<f64>>,
+}
+
+/// A [`TrackerState`] that does not fit the tracker it is given to.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("tracker state does not fit this tracker: {0}")]
+pub struct StateMismatch(String);
 
 /// The tracker over one take.
 #[derive(Debug)]
@@ -138,6 +156,37 @@ impl Tracker {
     /// The search space.
     pub fn space(&self) -> &Space {
         &self.space
+    }
+
+    /// What the next frame's estimate depends on besides its observations (see [`TrackerState`]).
+    pub fn state(&self) -> TrackerState {
+        TrackerState {
+            rng: self.rng.state(),
+            history: self.history.clone(),
+        }
+    }
+
+    /// Continues from `state`, taken from a tracker of the same body, cameras and options after
+    /// some frame: the next [`Tracker::track`] estimates the frame after that one. Refuses a state
+    /// of another search space (or more than two frames of history) and leaves the tracker as it
+    /// was.
+    pub fn restore(&mut self, state: TrackerState) -> Result<(), StateMismatch> {
+        if state.history.len() > 2 {
+            return Err(StateMismatch(format!(
+                "{} frames of history, at most 2",
+                state.history.len()
+            )));
+        }
+        if let Some(x) = state.history.iter().find(|x| x.len() != self.space.len()) {
+            return Err(StateMismatch(format!(
+                "{} parameters per frame, this body has {}",
+                x.len(),
+                self.space.len()
+            )));
+        }
+        self.rng = SplitMix64::new(state.rng);
+        self.history = state.history;
+        Ok(())
     }
 
     /// Estimates the next frame from its observations (one per camera, in camera order) and,

@@ -205,3 +205,48 @@ fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
     eprintln!("per-frame MPJPE mm: {errors:.0?}, mean {mean:.1}");
     assert!(mean < 60.0, "mean MPJPE {mean:.1} mm: {errors:.0?}");
 }
+
+/// A tracker stopped after some frames and another one given its state (through JSON, as a
+/// checkpoint keeps it) estimate the remaining frames exactly as one tracker running through.
+#[test]
+fn a_restored_tracker_continues_bit_for_bit() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(3, 96, 72);
+    let motion = phrase_motion(
+        &[Phrase::Kick],
+        &Variation::default(),
+        body.proportions(),
+        30.0,
+        None,
+    );
+    let obs: Vec<Vec<ViewObservation>> = (0..5)
+        .map(|f| observe(&body, &cams, motion.channels(2 * f).unwrap()))
+        .collect();
+    let options = TrackerOptions {
+        seed: 9,
+        ..TrackerOptions::default()
+    };
+    let mut through = Tracker::new(body.clone(), cams.clone(), options.clone()).unwrap();
+    let all: Vec<_> = obs.iter().map(|o| through.track(o, None)).collect();
+
+    let mut first = Tracker::new(body.clone(), cams.clone(), options.clone()).unwrap();
+    let mut resumed: Vec<_> = obs[..2].iter().map(|o| first.track(o, None)).collect();
+    let saved = serde_json::to_string(&first.state()).unwrap();
+    drop(first);
+    let mut second = Tracker::new(body.clone(), cams.clone(), options).unwrap();
+    second
+        .restore(serde_json::from_str(&saved).unwrap())
+        .unwrap();
+    resumed.extend(obs[2..].iter().map(|o| second.track(o, None)));
+    assert_eq!(resumed, all);
+    assert_eq!(second.state(), through.state());
+
+    // A state of another search space is refused, and the tracker keeps its own.
+    let before = second.state();
+    let bad = super::TrackerState {
+        rng: 1,
+        history: vec![vec![0.0; 3]],
+    };
+    assert!(second.restore(bad).is_err());
+    assert_eq!(second.state(), before);
+}
