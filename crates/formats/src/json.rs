@@ -14,9 +14,13 @@
 //!   "frames": [ { "t": 0.0,
 //!                 "channels": [ … ],                 // channel data only; source units and degrees
 //!                 "positions": [[x, y, z] | null, …], // world metres, joint order; null = missing
-//!                 "confidence": [ … ] } ]            // position data with confidences only
+//!                 "confidence": [ … ] } ]            // per joint, 0–1, when known
 //! }
 //! ```
+//! `confidence` is written for position data that has confidences, and for motions whose writer
+//! gives one per frame and joint ([`write_with_confidence`]: estimated motions). The reader keeps
+//! position data's confidences; channel data has no place for them in a [`Motion`], so they are
+//! for other readers of the file.
 //! `offset` is in source units. For position data the reader converts `positions` back to source
 //! coordinates with `source`.
 
@@ -87,7 +91,30 @@ struct Document {
 }
 
 /// Writes `m` as motion JSON, frame by frame (the whole document is never held in memory).
-pub fn write<W: Write>(mut w: W, m: &Motion) -> Result<()> {
+pub fn write<W: Write>(w: W, m: &Motion) -> Result<()> {
+    write_with_confidence(w, m, None)
+}
+
+/// [`write`], with `confidence` (frames × joints, frame after frame, each in 0–1) as every frame's
+/// `confidence` in place of what the motion carries: how sure an estimator is of each joint.
+pub fn write_with_confidence<W: Write>(
+    mut w: W,
+    m: &Motion,
+    confidence: Option<&[f32]>,
+) -> Result<()> {
+    let n = m.skeleton.len();
+    if let Some(c) = confidence
+        && c.len() != m.frame_count() * n
+    {
+        return Err(Error::Unsupported {
+            format: "motion JSON",
+            reason: format!(
+                "{} confidences for {} frames of {n} joints",
+                c.len(),
+                m.frame_count()
+            ),
+        });
+    }
     let names: Vec<&str> = m
         .skeleton
         .joints()
@@ -126,7 +153,6 @@ pub fn write<W: Write>(mut w: W, m: &Motion) -> Result<()> {
     // Re-open the header object so frames can be streamed into it.
     w.write_all(&head[..head.len() - 1])?;
     w.write_all(b",\"frames\":[")?;
-    let n = m.skeleton.len();
     for f in 0..m.frame_count() {
         if f > 0 {
             w.write_all(b",\n")?;
@@ -142,11 +168,15 @@ pub fn write<W: Write>(mut w: W, m: &Motion) -> Result<()> {
                 }
             })
             .collect();
-        let confidence = match &m.data {
-            MotionData::Positions {
-                confidence: Some(c),
-                ..
-            } => Some(c[f * n..(f + 1) * n].to_vec()),
+        let confidence = match (confidence, &m.data) {
+            (Some(c), _) => Some(c[f * n..(f + 1) * n].to_vec()),
+            (
+                None,
+                MotionData::Positions {
+                    confidence: Some(c),
+                    ..
+                },
+            ) => Some(c[f * n..(f + 1) * n].to_vec()),
             _ => None,
         };
         let frame = FrameJson {

@@ -202,6 +202,28 @@ proptest! {
     }
 
     #[test]
+    fn json_channels_carry_a_given_confidence(m in channel_motion()) {
+        let n = m.skeleton.len();
+        let conf: Vec<f32> = (0..m.frame_count() * n).map(|i| (i % 7) as f32 / 7.0).collect();
+        let mut out = Vec::new();
+        json::write_with_confidence(&mut out, &m, Some(&conf)).unwrap();
+        let doc: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        for f in 0..m.frame_count() {
+            let c = doc["frames"][f]["confidence"].as_array().unwrap();
+            prop_assert_eq!(c.len(), n);
+            for (j, v) in c.iter().enumerate() {
+                prop_assert!((v.as_f64().unwrap() as f32 - conf[f * n + j]).abs() < 1e-6);
+            }
+        }
+        // The channels read back as without it.
+        let back = json::read(out.as_slice()).unwrap().motion;
+        same_channels(&m, &back)?;
+        if !conf.is_empty() {
+            prop_assert!(json::write_with_confidence(&mut Vec::new(), &m, Some(&conf[1..])).is_err());
+        }
+    }
+
+    #[test]
     fn json_round_trip_positions(m in position_motion()) {
         let mut out = Vec::new();
         json::write(&mut out, &m).unwrap();
