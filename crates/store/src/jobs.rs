@@ -205,6 +205,13 @@ fn corrupt(detail: impl fmt::Display) -> StoreError {
     }
 }
 
+fn checkpoint_corrupt(detail: impl fmt::Display) -> StoreError {
+    StoreError::Corrupt {
+        table: "job_checkpoints",
+        detail: detail.to_string(),
+    }
+}
+
 pub(crate) fn job_from_row(row: &sqlx::any::AnyRow) -> Result<Job, StoreError> {
     let text = |c: &str| row.try_get::<String, _>(c);
     Ok(Job {
@@ -280,6 +287,21 @@ pub fn notate_job(motion: Uuid, take: Uuid, sha256: &str) -> NewJob {
     job
 }
 
+/// Version of markerless pose estimation; part of the estimate job's result key.
+pub const ESTIMATE_ALGORITHM_VERSION: u32 = 1;
+
+/// The `estimate` job that turns take `take`'s multi-view video into a motion. `params` are the
+/// job's parameters with every default filled in (so equal requests have equal result keys);
+/// `inputs` are content hashes of what it reads, one per camera in the order it uses them
+/// (calibration and media), so new media or a new calibration make a new result.
+pub fn estimate_job(take: Uuid, params: serde_json::Value, inputs: Vec<String>) -> NewJob {
+    let mut job = NewJob::new(JobKind::Estimate, params);
+    job.inputs = inputs;
+    job.algorithm_version = ESTIMATE_ALGORITHM_VERSION;
+    job.take = Some(take);
+    job
+}
+
 /// The PostgreSQL channel on which the store announces runnable jobs.
 const JOBS_CHANNEL: &str = "orchesis_jobs";
 
@@ -293,6 +315,18 @@ pub const ENQUEUE_BATCH_MAX: usize = 1000;
 pub struct ResultMeta {
     pub job_id: Uuid,
     pub created_at: Timestamp,
+    pub updated_at: Timestamp,
+}
+
+/// A long job's checkpoint (see [`Store::put_checkpoint`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpoint {
+    /// The job that wrote it last.
+    pub job_id: Uuid,
+    /// How far it got, in the job's own unit (frames, for `estimate`).
+    pub done: i64,
+    /// What a run of the same key needs to continue from there.
+    pub data: serde_json::Value,
     pub updated_at: Timestamp,
 }
 
@@ -1134,6 +1168,72 @@ impl Store {
                 .await?;
         data.map(|d| serde_json::from_str(&d).map_err(corrupt))
             .transpose()
+    }
+
+    /// Records a long job's checkpoint under its result key `key`: `done` units finished and
+    /// `data`, what a later run of the key (a retry after a crash, in any process) needs to
+    /// continue. A checkpoint only moves forward: one whose `done` is not above the stored one's
+    /// is not written (a late writer that lost its lease cannot take it back). Returns whether
+    /// it was written. The job keeps computing meanwhile: this is one short transaction.
+    pub async fn put_checkpoint(
+        &self,
+        key: &str,
+        job_id: Uuid,
+        done: i64,
+        data: &serde_json::Value,
+    ) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query(
+            "INSERT INTO job_checkpoints (key, job_id, done, data, created_ms, updated_ms) \
+             VALUES ($1, $2, $3, $4, $5, $6) \
+             ON CONFLICT (key) DO UPDATE SET job_id = excluded.job_id, done = excluded.done, \
+             data = excluded.data, updated_ms = excluded.updated_ms \
+             WHERE job_checkpoints.done < excluded.done",
+        )
+        .bind(key)
+        .bind(job_id.to_string())
+        .bind(done)
+        .bind(data.to_string())
+        .bind(now)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok(n == 1)
+    }
+
+    /// The checkpoint stored under `key`, if any.
+    pub async fn checkpoint(&self, key: &str) -> Result<Option<Checkpoint>, StoreError> {
+        let row: Option<(String, i64, String, i64)> = sqlx::query_as(
+            "SELECT job_id, done, data, updated_ms FROM job_checkpoints WHERE key = $1",
+        )
+        .bind(key)
+        .fetch_optional(self.pool())
+        .await?;
+        row.map(|(job_id, done, data, updated)| {
+            Ok(Checkpoint {
+                job_id: Uuid::parse_str(&job_id).map_err(checkpoint_corrupt)?,
+                done,
+                data: serde_json::from_str(&data).map_err(checkpoint_corrupt)?,
+                updated_at: Timestamp(updated),
+            })
+        })
+        .transpose()
+    }
+
+    /// Removes the checkpoint under `key` (its job's result is stored, or the checkpoint is of
+    /// no use); returns whether there was one.
+    pub async fn delete_checkpoint(&self, key: &str) -> Result<bool, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query("DELETE FROM job_checkpoints WHERE key = $1")
+            .bind(key)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        tx.commit().await?;
+        Ok(n == 1)
     }
 
     /// Which job last wrote the result under `key`, and when it was first and last written.

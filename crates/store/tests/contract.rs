@@ -62,6 +62,7 @@ contract!(
     queue_depth_and_result_meta,
     queue_completion_claims_the_next_job,
     queue_batches_claim_and_complete_together,
+    job_checkpoints_only_move_forward,
 );
 
 fn session(title: &str) -> SessionData {
@@ -1440,4 +1441,45 @@ async fn queue_batches_claim_and_complete_together(store: Store) {
     assert_eq!(done.succeeded.len(), 2);
     assert!(done.next.is_empty());
     assert_eq!(store.job_counts().await.unwrap().1, 61);
+}
+
+async fn job_checkpoints_only_move_forward(store: Store) {
+    let key = "k".repeat(64);
+    let (a, b) = (Uuid::now_v7(), Uuid::now_v7());
+    assert!(store.checkpoint(&key).await.unwrap().is_none());
+    assert!(
+        store
+            .put_checkpoint(&key, a, 30, &serde_json::json!({"chunks": ["x"]}))
+            .await
+            .unwrap()
+    );
+    assert!(
+        store
+            .put_checkpoint(&key, b, 60, &serde_json::json!({"chunks": ["x", "y"]}))
+            .await
+            .unwrap()
+    );
+    // A late writer (a run that lost its lease) cannot take it back, nor write it again.
+    for done in [30, 60] {
+        assert!(
+            !store
+                .put_checkpoint(&key, a, done, &serde_json::json!({"late": true}))
+                .await
+                .unwrap()
+        );
+    }
+    let c = store.checkpoint(&key).await.unwrap().unwrap();
+    assert_eq!((c.job_id, c.done), (b, 60));
+    assert_eq!(c.data, serde_json::json!({"chunks": ["x", "y"]}));
+    assert!(store.checkpoint(&"o".repeat(64)).await.unwrap().is_none());
+    assert!(store.delete_checkpoint(&key).await.unwrap());
+    assert!(!store.delete_checkpoint(&key).await.unwrap());
+    assert!(store.checkpoint(&key).await.unwrap().is_none());
+    // After a delete the key starts again from anywhere.
+    assert!(
+        store
+            .put_checkpoint(&key, a, 1, &serde_json::json!({}))
+            .await
+            .unwrap()
+    );
 }
