@@ -3,6 +3,10 @@
 //! sequences, H.264 MP4, other codecs through ffmpeg), the clean plates and the 2D keypoints, checks
 //! all of it before any compute starts, then tracks the body frame by frame.
 //!
+//! The pieces are public for the `estimate` job (`worker/estimate.rs`), which builds a [`Take`] from
+//! the store's cameras and assets with [`check_take`] and tracks it through an [`Estimation`]
+//! whose [`EstimationState`] it keeps in checkpoints.
+//!
 //! The take directory:
 //!
 //! ```text
@@ -81,6 +85,27 @@ pub struct Take {
     pub cameras: Vec<TakeCamera>,
 }
 
+/// One camera of a take as its description names it, before anything is read: what
+/// [`check_take`] checks. `orchesis estimate` makes these from `take.json` and the calibration
+/// file, the `estimate` job from the store's cameras and assets.
+#[derive(Debug, Clone)]
+pub struct CameraSource {
+    /// Its name (in messages, and to pick views).
+    pub name: String,
+    /// Its calibration at full resolution.
+    pub camera: vision::Camera,
+    /// Image directory, archive or video file.
+    pub frames: PathBuf,
+    /// Clean plate, when supplied.
+    pub background: Option<PathBuf>,
+    /// Directory of per-frame OpenPose JSON files, when supplied.
+    pub keypoints: Option<PathBuf>,
+    /// `body_25`, `body_25b`, `halpe_26` or `coco_17`; detected from the files when None.
+    pub keypoint_format: Option<String>,
+    /// This camera's clock minus the take's, seconds.
+    pub offset_s: f64,
+}
+
 /// Reads and checks a take directory: every camera has a calibration of its image size, every view
 /// has the same number of frames (after its offset), every video decodes (or names its codec and
 /// the fix), every keypoint sequence has one file per frame. `views` picks cameras by name.
@@ -127,10 +152,6 @@ pub fn load_take(root: &Path, views: Option<&[String]>) -> anyhow::Result<Take> 
             chosen.len()
         );
     }
-    let options = media::source::SourceOptions {
-        fps: Some(crate::pose_cli::fps_rational(take.fps)?),
-        ffmpeg: None,
-    };
     let mut cameras = Vec::new();
     for c in chosen {
         let cal = calibration
@@ -158,31 +179,68 @@ pub fn load_take(root: &Path, views: Option<&[String]>) -> anyhow::Result<Take> 
                 c.name
             ),
         };
-        let info = media::source::probe_source(&frames, &options)
-            .with_context(|| format!("camera `{}`: {}", c.name, frames.display()))?;
-        if (info.width, info.height) != (camera.width, camera.height) {
+        cameras.push(CameraSource {
+            name: c.name.clone(),
+            camera,
+            frames,
+            background: c.background.as_ref().map(|b| root.join(b)),
+            keypoints: c.keypoints.as_ref().map(|k| root.join(k)),
+            keypoint_format: c.keypoint_format.clone(),
+            offset_s: c.offset_s,
+        });
+    }
+    check_take(root, take.fps, take.frames, cameras)
+}
+
+/// Checks a take's cameras before any compute: at least two; each one's frames readable (a video
+/// decodes, or its codec and the fix are named) at its calibration's image size; every view has the
+/// same number of frames after its offset (or at least `frames`, when given); every keypoint
+/// sequence has one file per frame. `root` is where the take is, for the record.
+pub fn check_take(
+    root: &Path,
+    fps: f64,
+    frames: Option<usize>,
+    sources: Vec<CameraSource>,
+) -> anyhow::Result<Take> {
+    if !(fps.is_finite() && fps > 0.0) {
+        bail!("the take's fps must be a positive number, got {fps}");
+    }
+    if sources.len() < 2 {
+        bail!(
+            "pose estimation needs at least two cameras, the take gives {}",
+            sources.len()
+        );
+    }
+    let options = media::source::SourceOptions {
+        fps: Some(crate::pose_cli::fps_rational(fps)?),
+        ffmpeg: None,
+    };
+    let mut cameras = Vec::new();
+    for c in sources {
+        let info = media::source::probe_source(&c.frames, &options)
+            .with_context(|| format!("camera `{}`: {}", c.name, c.frames.display()))?;
+        if (info.width, info.height) != (c.camera.width, c.camera.height) {
             bail!(
                 "camera `{}`: its frames are {}x{} but its calibration is for {}x{}",
                 c.name,
                 info.width,
                 info.height,
-                camera.width,
-                camera.height
+                c.camera.width,
+                c.camera.height
             );
         }
         let keypoints = match &c.keypoints {
             None => None,
             Some(k) => Some(
-                read_keypoints(&root.join(k), c.keypoint_format.as_deref()).with_context(|| {
-                    format!("camera `{}`: keypoints {}", c.name, root.join(k).display())
-                })?,
+                read_keypoints(k, c.keypoint_format.as_deref())
+                    .with_context(|| format!("camera `{}`: keypoints {}", c.name, k.display()))?,
             ),
         };
         cameras.push(TakeCamera {
-            name: c.name.clone(),
-            camera,
-            frames,
-            background: c.background.as_ref().map(|b| root.join(b)),
+            name: c.name,
+            camera: c.camera,
+            frames: c.frames,
+            background: c.background,
             keypoints,
             offset_s: c.offset_s,
             info,
@@ -190,16 +248,17 @@ pub fn load_take(root: &Path, views: Option<&[String]>) -> anyhow::Result<Take> 
     }
     // Frames every view can give after its offset.
     let usable = |c: &TakeCamera| {
-        let shift = (c.offset_s * take.fps).round() as i64;
+        let shift = (c.offset_s * fps).round() as i64;
         (c.info.frame_count as i64 - shift.max(0)).max(0) as usize
     };
     let counts: Vec<usize> = cameras.iter().map(usable).collect();
-    let frames = match take.frames {
+    let wanted = frames;
+    let frames = match wanted {
         Some(n) => n,
         None => *counts.iter().min().unwrap_or(&0),
     };
     for (c, &n) in cameras.iter().zip(&counts) {
-        if n != frames && take.frames.is_none_or(|want| n < want) {
+        if n != frames && wanted.is_none_or(|want| n < want) {
             bail!(
                 "mismatched frame counts: camera `{}` has {} frames, {}",
                 c.name,
@@ -228,7 +287,7 @@ pub fn load_take(root: &Path, views: Option<&[String]>) -> anyhow::Result<Take> 
     }
     Ok(Take {
         root: root.to_path_buf(),
-        fps: take.fps,
+        fps,
         frames,
         cameras,
     })
@@ -453,66 +512,61 @@ fn pick_person(people: &[[[f64; 3]; 25]], centre_px: Option<[f64; 2]>) -> Option
     }
 }
 
+/// How many frames an estimation of `take` with `settings` has.
+pub fn frames_to_estimate(take: &Take, settings: &Settings) -> usize {
+    settings
+        .max_frames
+        .map_or(take.frames, |m| m.min(take.frames))
+}
+
 /// Estimates the motion of a loaded take.
 pub fn estimate_take(take: &Take, settings: &Settings) -> anyhow::Result<Estimated> {
-    let started = std::time::Instant::now();
-    let frames = settings
-        .max_frames
-        .map_or(take.frames, |m| m.min(take.frames));
-    let opts = media::source::SourceOptions {
-        fps: Some(crate::pose_cli::fps_rational(take.fps)?),
-        ffmpeg: None,
-    };
-    // Working resolution: about 120 pixels on the short side unless told.
-    let full = &take.cameras[0].camera;
-    let factor = settings
-        .downscale
-        .unwrap_or_else(|| (full.width.min(full.height) / 120).max(1))
-        .max(1);
-    let working: Vec<vision::Camera> = take
-        .cameras
-        .iter()
-        .map(|c| {
-            c.camera
-                .scaled(c.camera.width / factor, c.camera.height / factor)
-        })
-        .collect::<Result<_, _>>()
-        .map_err(|e| anyhow::anyhow!("scaling the cameras: {e}"))?;
-    let readers: Vec<Mutex<Reader>> = take
-        .cameras
-        .par_iter()
-        .map(|c| -> anyhow::Result<Mutex<Reader>> {
-            let background = match &c.background {
-                Some(p) => vision::observe::Background::clean_plate(read_png(p)?),
-                None => median_background(c, &opts)?,
-            };
-            Ok(Mutex::new(Reader {
-                source: media::source::open_source(&c.frames, &opts)
-                    .with_context(|| format!("camera `{}`", c.name))?,
-                next_index: 0,
-                last: None,
-                background,
-            }))
-        })
-        .collect::<anyhow::Result<_>>()?;
-    let observe_opts = vision::observe::ObserveOptions {
-        width: working[0].width,
-        height: working[0].height,
-        ..Default::default()
-    };
-    let mut observe_secs = started.elapsed().as_secs_f64();
-    let mut track_secs = 0.0;
-    let mut centre: Option<nalgebra::Point3<f64>> = None;
-    let topology = settings.tracker.weights.topology > 0.0;
-    // One frame's observations: silhouettes, edges, keypoints per view; the hull when needed.
-    let observe_frame = |f: usize,
-                         centre: Option<nalgebra::Point3<f64>>|
-     -> anyhow::Result<(Vec<ViewObservation>, Vec<vision::raster::Mask>)> {
+    let mut estimation = Estimation::start(take, settings)?;
+    let mut frames = Vec::with_capacity(estimation.frames());
+    while !estimation.is_done() {
+        frames.push(estimation.step()?);
+    }
+    estimation.finish(frames)
+}
+
+/// Where an estimation stands between two frames: with the same take and settings, all that
+/// [`Estimation::resume`] needs to carry on exactly as the estimation it was taken from would
+/// have (the frames already estimated are the caller's to keep).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, Deserialize)]
+pub struct EstimationState {
+    /// The frame to estimate next.
+    pub next_frame: usize,
+    /// The performer's height in use, metres, and whether it was measured from the silhouettes.
+    pub body_height_m: f64,
+    pub body_height_estimated: bool,
+    /// The body's root after the last frame (for picking the person in keypoints, and the hull).
+    pub centre: Option<[f64; 3]>,
+    /// The tracker's generator and temporal prior.
+    pub tracker: pose::estimate::TrackerState,
+}
+
+/// Reads one frame of every camera and observes it: the frame sources, backgrounds and working
+/// resolution of a take.
+struct Observer<'t> {
+    take: &'t Take,
+    readers: Vec<Mutex<Reader>>,
+    working: Vec<vision::Camera>,
+    observe_opts: vision::observe::ObserveOptions,
+}
+
+impl Observer<'_> {
+    /// One frame's observations: silhouettes, edges, keypoints per view.
+    fn observe(
+        &self,
+        f: usize,
+        centre: Option<nalgebra::Point3<f64>>,
+    ) -> anyhow::Result<(Vec<ViewObservation>, Vec<vision::raster::Mask>)> {
+        let take = self.take;
         let per_view: Vec<(ViewObservation, vision::raster::Mask)> = take
             .cameras
             .par_iter()
-            .zip(&readers)
-            .zip(&working)
+            .zip(&self.readers)
+            .zip(&self.working)
             .map(|((c, r), w)| -> anyhow::Result<_> {
                 let index = ((f as f64 / take.fps + c.offset_s) * take.fps)
                     .round()
@@ -521,7 +575,7 @@ pub fn estimate_take(take: &Take, settings: &Settings) -> anyhow::Result<Estimat
                 r.frame(index)
                     .with_context(|| format!("camera `{}` frame {index}", c.name))?;
                 let img = r.last.as_ref().context("no frame read")?;
-                let o = vision::observe::observe(img, &r.background, &observe_opts)
+                let o = vision::observe::observe(img, &r.background, &self.observe_opts)
                     .map_err(|e| anyhow::anyhow!("camera `{}` frame {index}: {e}", c.name))?;
                 let kp = c.keypoints.as_ref().and_then(|k| {
                     let centre_px = centre
@@ -548,58 +602,220 @@ pub fn estimate_take(take: &Take, settings: &Settings) -> anyhow::Result<Estimat
             })
             .collect::<anyhow::Result<_>>()?;
         Ok(per_view.into_iter().unzip())
-    };
-    // The performer's height: given, or from the first frames' silhouettes.
-    let (height, estimated) = match settings.body_height {
-        Some(h) => (h, false),
-        None => {
-            let mut tops = Vec::new();
-            for f in (0..frames).step_by((frames / 10).max(1)).take(10) {
-                let (obs, _) = observe_frame(f, None)?;
-                if let Some(h) = pose::estimate::silhouette_height(&working, &obs) {
-                    tops.push(h);
+    }
+}
+
+/// An estimation frame by frame: [`Estimation::step`] estimates the next frame, and
+/// [`Estimation::state`] between two steps is what a later [`Estimation::resume`] continues from,
+/// so a long take can be estimated in pieces (the `estimate` job's checkpoints) with the same
+/// result, bit for bit, as in one go.
+pub struct Estimation<'t> {
+    observer: Observer<'t>,
+    settings: Settings,
+    frames: usize,
+    tracker: Tracker,
+    centre: Option<nalgebra::Point3<f64>>,
+    next: usize,
+    body_height_m: (f64, bool),
+    /// Wall-clock seconds of this run spent on observations and on tracking.
+    seconds: (f64, f64),
+}
+
+impl std::fmt::Debug for Estimation<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Estimation")
+            .field("frames", &self.frames)
+            .field("next", &self.next)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'t> Estimation<'t> {
+    /// Opens every camera's frames, finds the backgrounds and (unless given) the performer's
+    /// height, and builds the body and its tracker: ready for frame 0.
+    pub fn start(take: &'t Take, settings: &Settings) -> anyhow::Result<Self> {
+        Self::open(take, settings, None)
+    }
+
+    /// Continues an estimation of the same take with the same settings from `state`, taken from
+    /// it between two frames: the next [`Estimation::step`] estimates `state.next_frame`.
+    pub fn resume(
+        take: &'t Take,
+        settings: &Settings,
+        state: &EstimationState,
+    ) -> anyhow::Result<Self> {
+        Self::open(take, settings, Some(state))
+    }
+
+    fn open(
+        take: &'t Take,
+        settings: &Settings,
+        state: Option<&EstimationState>,
+    ) -> anyhow::Result<Self> {
+        let started = std::time::Instant::now();
+        let frames = frames_to_estimate(take, settings);
+        let opts = media::source::SourceOptions {
+            fps: Some(crate::pose_cli::fps_rational(take.fps)?),
+            ffmpeg: None,
+        };
+        // Working resolution: about 120 pixels on the short side unless told.
+        let full = &take.cameras[0].camera;
+        let factor = settings
+            .downscale
+            .unwrap_or_else(|| (full.width.min(full.height) / 120).max(1))
+            .max(1);
+        let working: Vec<vision::Camera> = take
+            .cameras
+            .iter()
+            .map(|c| {
+                c.camera
+                    .scaled(c.camera.width / factor, c.camera.height / factor)
+            })
+            .collect::<Result<_, _>>()
+            .map_err(|e| anyhow::anyhow!("scaling the cameras: {e}"))?;
+        let readers: Vec<Mutex<Reader>> = take
+            .cameras
+            .par_iter()
+            .map(|c| -> anyhow::Result<Mutex<Reader>> {
+                let background = match &c.background {
+                    Some(p) => vision::observe::Background::clean_plate(read_png(p)?),
+                    None => median_background(c, &opts)?,
+                };
+                Ok(Mutex::new(Reader {
+                    source: media::source::open_source(&c.frames, &opts)
+                        .with_context(|| format!("camera `{}`", c.name))?,
+                    next_index: 0,
+                    last: None,
+                    background,
+                }))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        let observe_opts = vision::observe::ObserveOptions {
+            width: working[0].width,
+            height: working[0].height,
+            ..Default::default()
+        };
+        let observer = Observer {
+            take,
+            readers,
+            working,
+            observe_opts,
+        };
+        let opened_secs = started.elapsed().as_secs_f64();
+        // The performer's height: kept, given, or from the first frames' silhouettes.
+        let (height, estimated) = match (state, settings.body_height) {
+            (Some(s), _) => (s.body_height_m, s.body_height_estimated),
+            (None, Some(h)) => (h, false),
+            (None, None) => {
+                let mut tops = Vec::new();
+                for f in (0..frames).step_by((frames / 10).max(1)).take(10) {
+                    let (obs, _) = observer.observe(f, None)?;
+                    if let Some(h) = pose::estimate::silhouette_height(&observer.working, &obs) {
+                        tops.push(h);
+                    }
                 }
+                // Restart the readers (they only go forward).
+                for (c, r) in take.cameras.iter().zip(&observer.readers) {
+                    let mut r = r.lock().expect("no other user");
+                    r.source = media::source::open_source(&c.frames, &opts)?;
+                    r.next_index = 0;
+                    r.last = None;
+                }
+                tops.sort_by(f64::total_cmp);
+                let h = tops.get(tops.len() / 2).copied().context(
+                    "no silhouette found in the first frames: is the performer in view, and is the background right?",
+                )?;
+                (h.clamp(1.0, 2.3), true)
             }
-            // Restart the readers (they only go forward).
-            for (c, r) in take.cameras.iter().zip(&readers) {
-                let mut r = r.lock().expect("no other user");
-                r.source = media::source::open_source(&c.frames, &opts)?;
-                r.next_index = 0;
-                r.last = None;
+        };
+        let proportions = pose::Proportions::from_height(height);
+        let body = pose::body::BodyModel::new(&proportions)
+            .map_err(|e| anyhow::anyhow!("building the body: {e}"))?;
+        let mut tracker = Tracker::new(body, observer.working.clone(), settings.tracker.clone())
+            .map_err(|e| anyhow::anyhow!("preparing the body's heat-diffusion basis: {e}"))?;
+        let (mut next, mut centre) = (0, None);
+        if let Some(s) = state {
+            if s.next_frame > frames {
+                bail!(
+                    "cannot resume at frame {}: the estimation has {frames} frames",
+                    s.next_frame
+                );
             }
-            tops.sort_by(f64::total_cmp);
-            let h = tops.get(tops.len() / 2).copied().context(
-                "no silhouette found in the first frames: is the performer in view, and is the background right?",
-            )?;
-            (h.clamp(1.0, 2.3), true)
+            tracker
+                .restore(s.tracker.clone())
+                .map_err(|e| anyhow::anyhow!("resuming the estimation: {e}"))?;
+            next = s.next_frame;
+            centre = s.centre.map(nalgebra::Point3::from);
         }
-    };
-    let proportions = pose::Proportions::from_height(height);
-    let body = pose::body::BodyModel::new(&proportions)
-        .map_err(|e| anyhow::anyhow!("building the body: {e}"))?;
-    let mut tracker = Tracker::new(body, working.clone(), settings.tracker.clone())
-        .map_err(|e| anyhow::anyhow!("preparing the body's heat-diffusion basis: {e}"))?;
-    let mut out = Vec::with_capacity(frames);
-    let mut values = Vec::new();
-    for f in 0..frames {
+        Ok(Estimation {
+            observer,
+            settings: settings.clone(),
+            frames,
+            tracker,
+            centre,
+            next,
+            body_height_m: (height, estimated),
+            seconds: (opened_secs, 0.0),
+        })
+    }
+
+    /// Frames to estimate in all.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// The frame the next [`Estimation::step`] estimates.
+    pub fn next_frame(&self) -> usize {
+        self.next
+    }
+
+    /// Every frame has been estimated.
+    pub fn is_done(&self) -> bool {
+        self.next >= self.frames
+    }
+
+    /// Where the estimation stands (see [`EstimationState`]).
+    pub fn state(&self) -> EstimationState {
+        EstimationState {
+            next_frame: self.next,
+            body_height_m: self.body_height_m.0,
+            body_height_estimated: self.body_height_m.1,
+            centre: self.centre.map(|p| [p.x, p.y, p.z]),
+            tracker: self.tracker.state(),
+        }
+    }
+
+    /// Estimates the next frame: its observations per camera in parallel, optionally the visual
+    /// hull's shape, one tracker step.
+    pub fn step(&mut self) -> anyhow::Result<FrameEstimate> {
+        let f = self.next;
+        if f >= self.frames {
+            bail!("all {} frames are estimated", self.frames);
+        }
+        let working = &self.observer.working;
         let t0 = std::time::Instant::now();
-        let (obs, masks) = observe_frame(f, centre)?;
-        let shape = if topology {
-            hull_shape(&working, &masks, &obs, centre)?
+        let (obs, masks) = self.observer.observe(f, self.centre)?;
+        let shape = if self.settings.tracker.weights.topology > 0.0 {
+            hull_shape(working, &masks, &obs, self.centre)?
         } else {
             None
         };
         let t1 = std::time::Instant::now();
-        let est = tracker.track(&obs, shape.as_ref());
+        let est = self.tracker.track(&obs, shape.as_ref());
         let t2 = std::time::Instant::now();
-        observe_secs += (t1 - t0).as_secs_f64();
-        track_secs += (t2 - t1).as_secs_f64();
-        let fk = tracker.body().skeleton().forward_kinematics(&est.channels);
-        centre = Some(nalgebra::Point3::from(fk[0].translation.vector));
-        if settings.progress {
+        self.seconds.0 += (t1 - t0).as_secs_f64();
+        self.seconds.1 += (t2 - t1).as_secs_f64();
+        let fk = self
+            .tracker
+            .body()
+            .skeleton()
+            .forward_kinematics(&est.channels);
+        self.centre = Some(nalgebra::Point3::from(fk[0].translation.vector));
+        if self.settings.progress {
             eprintln!(
-                "estimate: frame {}/{frames}  cost {:.3} (sil {:.3} edge {:.3} topo {:.3} kp {:.3})  {} evals{}",
+                "estimate: frame {}/{}  cost {:.3} (sil {:.3} edge {:.3} topo {:.3} kp {:.3})  {} evals{}",
                 f + 1,
+                self.frames,
                 est.cost,
                 est.terms.silhouette,
                 est.terms.edge,
@@ -613,27 +829,43 @@ pub fn estimate_take(take: &Take, settings: &Settings) -> anyhow::Result<Estimat
                 }
             );
         }
-        if let Some(dir) = &settings.debug_dir
-            && f % 10 == 0
+        if let Some(dir) = &self.settings.debug_dir
+            && f.is_multiple_of(10)
         {
-            write_debug(dir, f, &working, &masks, &obs, tracker.body(), &fk)?;
+            write_debug(dir, f, working, &masks, &obs, self.tracker.body(), &fk)?;
         }
-        values.extend_from_slice(&est.channels);
-        out.push(est);
+        self.next += 1;
+        Ok(est)
     }
-    let motion = Motion::new(
-        tracker.body().skeleton().clone(),
-        take.fps,
-        SourceFrame::WORLD,
-        MotionData::Channels { values },
-    )
-    .map_err(|e| anyhow::anyhow!("assembling the motion: {e}"))?;
-    Ok(Estimated {
-        motion,
-        frames: out,
-        body_height_m: (height, estimated),
-        seconds: (observe_secs, track_secs),
-    })
+
+    /// The motion of `frames`, the estimates of every frame in order (those of earlier runs of a
+    /// resumed estimation included).
+    pub fn finish(self, frames: Vec<FrameEstimate>) -> anyhow::Result<Estimated> {
+        if frames.len() != self.frames {
+            bail!(
+                "{} frame estimates for a take of {} frames",
+                frames.len(),
+                self.frames
+            );
+        }
+        let mut values = Vec::with_capacity(frames.iter().map(|f| f.channels.len()).sum());
+        for f in &frames {
+            values.extend_from_slice(&f.channels);
+        }
+        let motion = Motion::new(
+            self.tracker.body().skeleton().clone(),
+            self.observer.take.fps,
+            SourceFrame::WORLD,
+            MotionData::Channels { values },
+        )
+        .map_err(|e| anyhow::anyhow!("assembling the motion: {e}"))?;
+        Ok(Estimated {
+            motion,
+            frames,
+            body_height_m: self.body_height_m,
+            seconds: self.seconds,
+        })
+    }
 }
 
 /// The visual hull of one frame as the topology term's shape.
