@@ -366,6 +366,19 @@ impl Worker {
             let jitter: f64 = rand::random();
             let state = match outcome {
                 Ok(Ok(value)) => {
+                    // A long job's last progress (its total reached) is recorded with its lease
+                    // once more: the heartbeat may not have sent it before the job ended. Short
+                    // jobs, batched, skip this write; their progress is not worth a commit.
+                    if started.elapsed() >= LONG_JOB {
+                        let progress = ctx.snapshot();
+                        if let Err(e) = self
+                            .store
+                            .heartbeat(job.id, &self.owner, self.lease_ms, &progress)
+                            .await
+                        {
+                            tracing::warn!(job = %job.id, error = %e, "recording a job's last progress failed");
+                        }
+                    }
                     // Reported with the rest of the batch; its lease is renewed meanwhile.
                     lock(held).waiting.push(job.id);
                     let took = started.elapsed();
