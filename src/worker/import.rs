@@ -84,33 +84,8 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
     }
     ctx.report(1, 3, "writing");
 
-    // The motion JSON goes to a temporary file first (it can be larger than memory should
-    // hold), then streams into the blob store, which hashes and verifies it.
     let m = &imported.motion;
-    let mut tmp = tempfile::tempfile()
-        .map_err(|e| JobError::Retryable(format!("creating a temporary file: {e}")))?;
-    {
-        let mut w = BufWriter::with_capacity(1 << 20, &mut tmp);
-        formats::json::write(&mut w, m)
-            .and_then(|()| w.flush().map_err(Into::into))
-            .map_err(|e| JobError::Retryable(format!("writing the motion JSON: {e}")))?;
-    }
-    tmp.seek(SeekFrom::Start(0))
-        .map_err(|e| JobError::Retryable(e.to_string()))?;
-    let store_err =
-        |e: blob::BlobError| JobError::Retryable(format!("storing the motion JSON: {e}"));
-    let mut writer = rt.block_on(blobs.writer()).map_err(store_err)?;
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let n = tmp
-            .read(&mut buf)
-            .map_err(|e| JobError::Retryable(format!("reading the motion JSON back: {e}")))?;
-        if n == 0 {
-            break;
-        }
-        rt.block_on(writer.write(&buf[..n])).map_err(store_err)?;
-    }
-    let info = rt.block_on(writer.finish(None, None)).map_err(store_err)?;
+    let info = store_motion_json(rt, blobs, m, None)?;
     ctx.report(2, 3, "recording");
 
     let record = rt
@@ -154,6 +129,42 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         "joints": record.data.joint_count,
         "warnings": record.data.warnings,
     }))
+}
+
+/// Stores `m` as motion JSON (with `confidence` per frame and joint, when given; see
+/// [`formats::json::write_with_confidence`]). The JSON goes to a temporary file first (it can be
+/// larger than memory should hold), then streams into the blob store, which hashes and verifies
+/// it.
+pub(super) fn store_motion_json(
+    rt: &tokio::runtime::Handle,
+    blobs: &blob::BlobStore,
+    m: &motion::Motion,
+    confidence: Option<&[f32]>,
+) -> Result<blob::BlobInfo, JobError> {
+    let mut tmp = tempfile::tempfile()
+        .map_err(|e| JobError::Retryable(format!("creating a temporary file: {e}")))?;
+    {
+        let mut w = BufWriter::with_capacity(1 << 20, &mut tmp);
+        formats::json::write_with_confidence(&mut w, m, confidence)
+            .and_then(|()| w.flush().map_err(Into::into))
+            .map_err(|e| JobError::Retryable(format!("writing the motion JSON: {e}")))?;
+    }
+    tmp.seek(SeekFrom::Start(0))
+        .map_err(|e| JobError::Retryable(e.to_string()))?;
+    let store_err =
+        |e: blob::BlobError| JobError::Retryable(format!("storing the motion JSON: {e}"));
+    let mut writer = rt.block_on(blobs.writer()).map_err(store_err)?;
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = tmp
+            .read(&mut buf)
+            .map_err(|e| JobError::Retryable(format!("reading the motion JSON back: {e}")))?;
+        if n == 0 {
+            break;
+        }
+        rt.block_on(writer.write(&buf[..n])).map_err(store_err)?;
+    }
+    rt.block_on(writer.finish(None, None)).map_err(store_err)
 }
 
 /// Calibration files are small: larger ones are not calibrations.
@@ -206,6 +217,25 @@ fn calibration(
     Ok(serde_json::json!({
         "cameras": stored.iter().map(|r| serde_json::json!({ "id": r.id, "name": r.data.name })).collect::<Vec<_>>(),
     }))
+}
+
+/// The calibration-file camera of a stored camera: the inverse of [`camera_data`] (the pose in
+/// the world becomes world→camera extrinsics; Brown–Conrady's coefficients stay as they are).
+pub(super) fn calibration_of(c: &CameraData) -> formats::calibration::Camera {
+    let r = c.world_from_camera.rotation;
+    let world_from_camera = nalgebra::Matrix3::from_row_slice(&r);
+    let camera_from_world =
+        nalgebra::Rotation3::from_matrix_unchecked(world_from_camera.transpose());
+    let centre = nalgebra::Vector3::from(c.world_from_camera.translation);
+    formats::calibration::Camera {
+        name: c.name.clone(),
+        size: [c.width, c.height],
+        k: nalgebra::Matrix3::from_row_slice(&c.intrinsics),
+        distortion: c.distortion.clone(),
+        fisheye: false,
+        translation_m: -(camera_from_world * centre),
+        camera_from_world,
+    }
 }
 
 /// Maps a calibration file's camera onto the take's camera model (world→camera extrinsics become

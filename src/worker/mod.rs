@@ -16,6 +16,7 @@
 //! `queued`, the attempt not counted) so another worker can run them at once. This module
 //! does not know what jobs compute; `execute` dispatches.
 
+pub mod estimate;
 mod import;
 mod noop;
 mod notate;
@@ -123,7 +124,8 @@ fn execute(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         JobKind::Noop => noop::run(&job.params, ctx),
         JobKind::Import => import::run(job, ctx, env),
         JobKind::Notate => notate::run(job, ctx, env),
-        JobKind::Estimate | JobKind::Export => Err(JobError::Permanent(format!(
+        JobKind::Estimate => estimate::run(job, ctx, env),
+        JobKind::Export => Err(JobError::Permanent(format!(
             "job kind `{}` is not available in this version of Orchesis",
             job.kind
         ))),

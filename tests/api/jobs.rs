@@ -66,7 +66,7 @@ async fn jobs_run_report_progress_and_results() {
     assert_eq!(s, 422);
     // A kind this version cannot run fails at once, without retries.
     let (_, job) = server
-        .post_json("/api/v1/jobs", &json!({"kind": "estimate"}), &server.admin)
+        .post_json("/api/v1/jobs", &json!({"kind": "export"}), &server.admin)
         .await;
     let failed = server
         .wait_for_job(job["id"].as_str().unwrap(), "failed")
