@@ -32,19 +32,28 @@ pub async fn json_bytes<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes
     if !(essence == "application/json"
         || (essence.starts_with("application/") && essence.ends_with("+json")))
     {
-        return Err(ApiError::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported-media-type",
-            format!(
-                "expected Content-Type: application/json, got {}",
-                if content_type.is_empty() {
-                    "none"
-                } else {
-                    content_type
-                }
-            ),
-        ));
+        return Err(not_json(content_type));
     }
+    read_body(req, state).await
+}
+
+fn not_json(content_type: &str) -> ApiError {
+    ApiError::new(
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        "unsupported-media-type",
+        format!(
+            "expected Content-Type: application/json, got {}",
+            if content_type.is_empty() {
+                "none"
+            } else {
+                content_type
+            }
+        ),
+    )
+}
+
+/// The whole body, bounded by the route's body limit.
+async fn read_body<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, ApiError> {
     Bytes::from_request(req, state).await.map_err(|e| match e {
         BytesRejection::FailedToBufferBody(ref inner)
             if inner.status() == StatusCode::PAYLOAD_TOO_LARGE =>
@@ -114,6 +123,31 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
         let bytes = json_bytes(req, state).await?;
         parse_json(&bytes).map(ApiJson)
+    }
+}
+
+/// A JSON body that may be left out: a request with no body (and no `Content-Type`), or an
+/// empty one, is `None`; a body that is there is checked and parsed as by [`ApiJson`].
+#[derive(Debug)]
+pub struct OptionalJson<T>(pub Option<T>);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for OptionalJson<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
+        let bytes = if req.headers().contains_key(header::CONTENT_TYPE) {
+            json_bytes(req, state).await?
+        } else {
+            let bytes = read_body(req, state).await?;
+            if !bytes.is_empty() {
+                return Err(not_json(""));
+            }
+            bytes
+        };
+        if bytes.iter().all(u8::is_ascii_whitespace) {
+            return Ok(OptionalJson(None));
+        }
+        parse_json(&bytes).map(|v| OptionalJson(Some(v)))
     }
 }
 

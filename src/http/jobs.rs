@@ -1,4 +1,5 @@
-//! Jobs over HTTP: enqueue, inspect, cancel, read results, and follow progress (SSE).
+//! Jobs over HTTP: enqueue, inspect, cancel, read results, and follow progress (SSE); and
+//! `POST /api/v1/takes/{id}/estimate`, which plans an estimate of the take and enqueues it.
 
 use std::convert::Infallible;
 use std::time::Duration;
@@ -14,8 +15,9 @@ use uuid::Uuid;
 
 use super::auth::{Read, Upload};
 use super::error::{ApiError, ApiResult};
-use super::extract::{ApiJson, ApiPath, ApiQuery};
+use super::extract::{ApiJson, ApiPath, ApiQuery, OptionalJson, parse_json};
 use crate::state::AppState;
+use crate::worker::estimate::{EstimateParams, PlanError};
 
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -52,6 +54,30 @@ pub async fn create(
             "must be a JSON object",
         )]));
     }
+    if body.kind == JobKind::Estimate {
+        // The same job `POST /api/v1/takes/{id}/estimate` makes: its inputs are what the take holds.
+        let Some(take) = body.take else {
+            return Err(ApiError::invalid(vec![store::FieldError::new(
+                "/take",
+                "an estimate job needs the take it estimates",
+            )]));
+        };
+        if !body.inputs.is_empty() {
+            return Err(ApiError::invalid(vec![store::FieldError::new(
+                "/inputs",
+                "an estimate job's inputs are the take's cameras and media, found by the server: leave it out",
+            )]));
+        }
+        let p: EstimateParams = parse_json(params.to_string().as_bytes()).map_err(|mut e| {
+            for f in &mut e.errors {
+                f.path = format!("/params{}", f.path);
+            }
+            e
+        })?;
+        let max_attempts = body.max_attempts.unwrap_or(5);
+        let job = enqueue_estimate(&state, &actor.id, take, p, body.priority, max_attempts).await?;
+        return Ok((StatusCode::CREATED, Json(job)));
+    }
     let mut new = NewJob::new(body.kind, params);
     new.inputs = body.inputs;
     new.priority = body.priority;
@@ -66,6 +92,65 @@ pub async fn create(
     let job = state.store.enqueue(&actor.id, new).await?;
     state.job_wake.notify_one();
     Ok((StatusCode::CREATED, Json(job)))
+}
+
+/// `POST /api/v1/takes/{id}/estimate` (scope upload): enqueues the `estimate` job of the take,
+/// with the parameters of the optional JSON body. The take is checked first, from its records:
+/// 404 if it does not exist, 409 if it cannot be estimated as it is (no fps, fewer than two
+/// cameras, a camera without media or with more than one source of frames), 422 for bad
+/// parameters. What needs the bytes (decoding, frame counts, image sizes) the job checks before
+/// it computes anything, failing at once with the camera named.
+pub async fn estimate(
+    State(state): State<AppState>,
+    Upload(actor): Upload,
+    ApiPath(take): ApiPath<Uuid>,
+    OptionalJson(body): OptionalJson<EstimateParams>,
+) -> ApiResult<(StatusCode, Json<Job>)> {
+    let params = body.unwrap_or_default();
+    let job = enqueue_estimate(&state, &actor.id, take, params, 0, 5).await?;
+    Ok((StatusCode::CREATED, Json(job)))
+}
+
+/// Plans the estimate of `take` and enqueues it, its inputs the content hashes of what it reads.
+async fn enqueue_estimate(
+    state: &AppState,
+    actor: &str,
+    take: Uuid,
+    params: EstimateParams,
+    priority: i64,
+    max_attempts: i64,
+) -> ApiResult<Job> {
+    let problems = params.problems();
+    if !problems.is_empty() {
+        return Err(ApiError::invalid(problems));
+    }
+    let plan = crate::worker::estimate::plan(&state.store, take, &params)
+        .await
+        .map_err(plan_error)?;
+    let value = serde_json::to_value(&params)
+        .map_err(|e| ApiError::internal("encoding estimate parameters", e))?;
+    let mut new = store::jobs::estimate_job(take, value, plan.inputs());
+    new.priority = priority;
+    new.max_attempts = max_attempts;
+    let job = state.store.enqueue(actor, new).await?;
+    state.job_wake.notify_one();
+    Ok(job)
+}
+
+/// Why a take cannot be estimated, as a response: 409 with a code per case; 422 for a view the
+/// take does not have.
+fn plan_error(e: PlanError) -> ApiError {
+    let detail = e.to_string();
+    match e {
+        PlanError::Store(e) => e.into(),
+        PlanError::UnknownView(i, message) => {
+            ApiError::invalid(vec![store::FieldError::new(format!("/views/{i}"), message)])
+        }
+        PlanError::NoFps => ApiError::conflict("take-without-fps", detail),
+        PlanError::NotEnoughCameras(_) => ApiError::conflict("not-enough-cameras", detail),
+        PlanError::CameraWithoutMedia(_) => ApiError::conflict("camera-without-media", detail),
+        PlanError::UnusableMedia(_) => ApiError::conflict("unusable-media", detail),
+    }
 }
 
 #[derive(Debug, Deserialize)]

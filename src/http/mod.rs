@@ -58,6 +58,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/v1/jobs/{id}/cancel", post(jobs::cancel))
         .route("/api/v1/jobs/{id}/retry", post(jobs::retry))
         .route("/api/v1/jobs/{id}/result", get(jobs::result))
+        .route("/api/v1/takes/{id}/estimate", post(jobs::estimate))
         .merge(ui::routes())
         .route(
             "/api/v1/webhooks",

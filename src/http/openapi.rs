@@ -605,6 +605,12 @@ fn build() -> OpenApi {
             .tag("jobs")
             .operation_id(Some("create_job"))
             .summary(Some("Enqueue a job (scope upload)".to_owned()))
+            .description(Some(
+                "An `estimate` job needs `take` and takes `EstimateParams` as `params`; it is planned from the take \
+                 exactly as by `POST /api/v1/takes/{id}/estimate` (same checks and codes), its `inputs` found by \
+                 the server."
+                    .to_owned(),
+            ))
             .request_body(Some(
                 RequestBodyBuilder::new()
                     .required(Some(Required::True))
@@ -619,6 +625,50 @@ fn build() -> OpenApi {
                     .build(),
             )
             .response("422", problem_response("Unknown kind or bad parameters")),
+    );
+    paths.add_path_operation(
+        "/api/v1/takes/{id}/estimate",
+        vec![HttpMethod::Post],
+        OperationBuilder::new()
+            .tag("jobs")
+            .operation_id(Some("estimate_take"))
+            .summary(Some(
+                "Estimate the take's 3D motion from its cameras: enqueue an `estimate` job (scope upload)"
+                    .to_owned(),
+            ))
+            .description(Some(
+                "Reads the take's cameras (their calibration; a calibration asset's import job makes them) and, per                  camera, one video, one image-sequence archive (zip, tar) or image-sequence frames (one asset per                  frame, in name order), optionally a clean plate (an `other` image of the camera named `…background…`,                  or `<camera>_background.png` without a camera) and OpenPose keypoints (`keypoints` assets, one JSON                  per frame). The body is optional. The job reports progress per frame (`stage` `tracking`), keeps a                  checkpoint every `chunk_frames` frames and resumes from it when retried; on success it stores a motion                  (motion JSON with a confidence per frame and joint), enqueues its `notate` job, and its result names                  `motion_id`, `frames`, `mean_confidence`, `evaluations`. What needs the media's bytes (decoding,                  frame counts, image sizes against the calibration) the job checks before any compute, failing at once                  with the camera named."
+                    .to_owned(),
+            ))
+            .parameter(id_param("take"))
+            .request_body(Some(
+                RequestBodyBuilder::new()
+                    .required(Some(Required::False))
+                    .content("application/json", json_ref("EstimateParams"))
+                    .build(),
+            ))
+            .response(
+                "201",
+                ResponseBuilder::new()
+                    .description("Queued")
+                    .content("application/json", json_ref("Job"))
+                    .build(),
+            )
+            .response("400", problem_response("Malformed JSON (`malformed-json`) or take id (`invalid-path`)"))
+            .response("404", problem_response("No such take (`not-found`)"))
+            .response(
+                "409",
+                problem_response(
+                    "The take cannot be estimated as it is: `take-without-fps`, `not-enough-cameras` (fewer than                      two cameras), `camera-without-media` (a camera has no video or image sequence),                      `unusable-media` (a camera has more than one source of frames, or clean plate, or a keypoint                      file that is not JSON)",
+                ),
+            )
+            .response("415", problem_response("A body that is not JSON (`unsupported-media-type`)"))
+            .response(
+                "422",
+                problem_response(
+                    "Bad parameters, each named by JSON pointer (`invalid-field`, `unknown-field`; `/views/i` for a                      camera the take does not have)",
+                ),
+            ),
     );
     paths.add_path_operation(
         "/api/v1/jobs",
@@ -784,6 +834,10 @@ fn build() -> OpenApi {
     nested.push((
         "CreateJob".to_owned(),
         <super::jobs::CreateJob as PartialSchema>::schema(),
+    ));
+    nested.push((
+        "EstimateParams".to_owned(),
+        <crate::worker::estimate::EstimateParams as PartialSchema>::schema(),
     ));
     <store::jobs::Job as ToSchema>::schemas(&mut nested);
     for (name, schema) in [

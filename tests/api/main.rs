@@ -11,6 +11,7 @@ mod crash_jobs;
 mod deploy;
 mod download;
 mod estimate;
+mod estimate_job;
 mod interop;
 mod job_retry;
 mod jobs;
