@@ -16,6 +16,7 @@
 //! `queued`, the attempt not counted) so another worker can run them at once. This module
 //! does not know what jobs compute; `execute` dispatches.
 
+pub mod estimate;
 mod import;
 mod noop;
 mod notate;
@@ -123,7 +124,8 @@ fn execute(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         JobKind::Noop => noop::run(&job.params, ctx),
         JobKind::Import => import::run(job, ctx, env),
         JobKind::Notate => notate::run(job, ctx, env),
-        JobKind::Estimate | JobKind::Export => Err(JobError::Permanent(format!(
+        JobKind::Estimate => estimate::run(job, ctx, env),
+        JobKind::Export => Err(JobError::Permanent(format!(
             "job kind `{}` is not available in this version of Orchesis",
             job.kind
         ))),
@@ -366,6 +368,19 @@ impl Worker {
             let jitter: f64 = rand::random();
             let state = match outcome {
                 Ok(Ok(value)) => {
+                    // A long job's last progress (its total reached) is recorded with its lease
+                    // once more: the heartbeat may not have sent it before the job ended. Short
+                    // jobs, batched, skip this write; their progress is not worth a commit.
+                    if started.elapsed() >= LONG_JOB {
+                        let progress = ctx.snapshot();
+                        if let Err(e) = self
+                            .store
+                            .heartbeat(job.id, &self.owner, self.lease_ms, &progress)
+                            .await
+                        {
+                            tracing::warn!(job = %job.id, error = %e, "recording a job's last progress failed");
+                        }
+                    }
                     // Reported with the rest of the batch; its lease is renewed meanwhile.
                     lock(held).waiting.push(job.id);
                     let took = started.elapsed();
