@@ -148,11 +148,15 @@ const SEGMENTS: [(Part, usize, usize, Cross); 10] = [
 const DIP: f64 = 0.5;
 
 /// A hands' keyframe does not cut a segment's column where the segment moves faster than this share
-/// of its movement's peak speed (see [`mid_swing`]). LabanEditor cuts every column at every
+/// of its movement's peak speed on a straight way (see [`mid_swing`]). LabanEditor cuts every column at every
 /// keyframe; a direction sign names where a movement goes, not what it passes through, so a cut in
 /// mid-swing wrote a sign for a cell on the way (a move from right-forward to left-forward came
 /// out as forward, then left-forward).
 const MID_SWING: f64 = 0.5;
+
+/// How far (degrees, as the detour over the great circle) a direction in mid-swing may lie off the
+/// straight way from the movement's start to its end and still count as passing by.
+const STRAIGHT_DEG: f64 = 20.0;
 
 const BAND_EDGES_DEG: [f64; 6] = [0.0, 22.5, 67.5, 112.5, 157.5, 180.0];
 
@@ -518,7 +522,7 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
                 Cross::Body => ls_keyframes
                     .iter()
                     .copied()
-                    .filter(|&f| !mid_swing(&speeds[k], f))
+                    .filter(|&f| !mid_swing(&speeds[k], &local[k], &own[k], f))
                     .collect(),
                 Cross::Standard => lower_keyframes.clone(),
             };
@@ -1045,10 +1049,13 @@ fn segment_stops(dirs: &[Option<Vector3<f64>>], fps: f64) -> Vec<usize> {
     stops(&segment_speed(dirs, fps), 25.0, 10.0)
 }
 
-/// Whether a segment turning at `speed` (degrees per second per frame) is in mid-swing at frame
-/// `f`: moving at more than [`MID_SWING`] of the peak speed of the movement `f` lies in (the run of
-/// frames around it above the stops' `lo` of 10°/s). Near either end of a movement it is not.
-fn mid_swing(speed: &[f64], f: usize) -> bool {
+/// Whether a segment is in the middle of a straight swing at frame `f`: moving at more than
+/// [`MID_SWING`] of the peak speed of the movement `f` lies in (from the segment's own stop before
+/// `f` to the one after, within the run of frames above the stops' `lo` of 10°/s), along the arc
+/// from where that movement set off to where it arrives (its direction at `f` within
+/// [`STRAIGHT_DEG`] of the great circle between them). A curved path (an arm circle) passes
+/// through its directions on purpose, and is cut as LabanEditor cuts it.
+fn mid_swing(speed: &[f64], dirs: &[Option<Vector3<f64>>], own_stops: &[usize], f: usize) -> bool {
     const LO: f64 = 10.0;
     if speed[f] < LO {
         return false;
@@ -1061,8 +1068,24 @@ fn mid_swing(speed: &[f64], f: usize) -> bool {
     while b + 1 < speed.len() && speed[b + 1] >= LO {
         b += 1;
     }
+    let i = own_stops.partition_point(|&s| s < f);
+    if i > 0 {
+        a = a.max(own_stops[i - 1]);
+    }
+    if let Some(&next) = own_stops.get(i)
+        && next > f
+    {
+        b = b.min(next);
+    }
     let peak = speed[a..=b].iter().copied().fold(0.0, f64::max);
-    speed[f] > MID_SWING * peak
+    if speed[f] <= MID_SWING * peak {
+        return false;
+    }
+    let (Some(da), Some(df), Some(db)) = (dirs[a], dirs[f], dirs[b]) else {
+        return false;
+    };
+    let detour = da.angle(&df) + df.angle(&db) - da.angle(&db);
+    detour.to_degrees() < STRAIGHT_DEG
 }
 
 /// How fast one segment turns (degrees per second, smoothed) in each frame.
@@ -1441,5 +1464,48 @@ mod tests {
         let (theta, phi) = c.angles(Vector3::new(0.0, -1.0, 0.0)).unwrap();
         assert!((theta - 90.0).abs() < 1e-9 && (phi + 90.0).abs() < 1e-9);
         assert!(c.angles(Vector3::zeros()).is_none());
+    }
+
+    /// A straight swing from right to forward (smoothstep, 30 frames at 30 fps) is in mid-swing
+    /// halfway; a steady circle through the same directions is not, nor is either near its ends.
+    #[test]
+    fn mid_swing_is_a_straight_swing_not_a_circle() {
+        let fps = 30.0;
+        let n = 60;
+        let dir = |phi: f64, theta: f64| {
+            Some(Vector3::new(
+                theta.sin() * phi.cos(),
+                theta.sin() * phi.sin(),
+                theta.cos(),
+            ))
+        };
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        // Held, then a 90° swing over frames 15..45, then held.
+        let straight: Vec<_> = (0..n)
+            .map(|f| {
+                let u = ((f as f64 - 15.0) / 30.0).clamp(0.0, 1.0);
+                dir(-half_pi + half_pi * u * u * (3.0 - 2.0 * u), half_pi)
+            })
+            .collect();
+        let speed = segment_speed(&straight, fps);
+        let own = stops(&speed, 25.0, 10.0);
+        assert!(mid_swing(&speed, &straight, &own, 30));
+        assert!(!mid_swing(&speed, &straight, &own, 16));
+        assert!(!mid_swing(&speed, &straight, &own, 5));
+        // A circle at 45° from the vertical, one turn in the 60 frames: always moving, never
+        // straight.
+        let circle: Vec<_> = (0..n)
+            .map(|f| {
+                dir(
+                    f as f64 / n as f64 * 2.0 * std::f64::consts::PI,
+                    half_pi / 2.0,
+                )
+            })
+            .collect();
+        let speed = segment_speed(&circle, fps);
+        let own = stops(&speed, 25.0, 10.0);
+        for f in [15, 30, 45] {
+            assert!(!mid_swing(&speed, &circle, &own, f), "frame {f}");
+        }
     }
 }
