@@ -66,8 +66,10 @@ pub struct EstimateParams {
     #[serde(default = "default_chunk_frames")]
     pub chunk_frames: u32,
     /// For tests of resumption: the job's first attempt fails (retryably) after writing this
-    /// many checkpoints, as a crash there would; the retry resumes from the last one.
+    /// many checkpoints, as a crash there would; the retry resumes from the last one. Left out
+    /// of the OpenAPI document: it is no feature for clients.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(ignore)]
     pub interrupt_after_chunks: Option<u32>,
 }
 
