@@ -270,22 +270,13 @@ async fn take_assets(state: &AppState, take: Uuid) -> ApiResult<Arc<Vec<Record<A
     Ok(assets)
 }
 
-/// Every record of a take's collection, following the cursor.
+/// Every record of a take's collection.
 async fn all_of_take<T: Entity>(state: &AppState, take: Uuid) -> ApiResult<Vec<Record<T>>> {
     let filter = ListFilter {
         take: Some(take),
         ..Default::default()
     };
-    let mut out = Vec::new();
-    let mut cursor = None;
-    loop {
-        let page = state.store.list::<T>(&filter, cursor, 1000).await?;
-        out.extend(page.items);
-        match page.next_cursor.and_then(|c| Uuid::parse_str(&c).ok()) {
-            Some(c) => cursor = Some(c),
-            None => return Ok(out),
-        }
-    }
+    Ok(state.store.list_all::<T>(&filter).await?)
 }
 
 async fn media(

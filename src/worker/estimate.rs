@@ -251,7 +251,7 @@ impl From<StoreError> for PlanError {
     }
 }
 
-/// Every record of a take's collection, following the cursor.
+/// Every record of a take's collection.
 async fn all_of_take<T: store::Entity>(
     store: &Store,
     take: Uuid,
@@ -260,16 +260,7 @@ async fn all_of_take<T: store::Entity>(
         take: Some(take),
         ..Default::default()
     };
-    let mut out = Vec::new();
-    let mut cursor = None;
-    loop {
-        let page = store.list::<T>(&filter, cursor, 1000).await?;
-        out.extend(page.items);
-        match page.next_cursor.and_then(|c| Uuid::parse_str(&c).ok()) {
-            Some(c) => cursor = Some(c),
-            None => return Ok(out),
-        }
-    }
+    store.list_all::<T>(&filter).await
 }
 
 fn is_archive(name: &str) -> bool {

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use crate::helpers::{Backend, TestServer, sha256_hex};
+use crate::helpers::{Backend, TestServer};
 
 /// Frames of the test take: three chunks of two.
 const FRAMES: usize = 6;
@@ -52,20 +52,9 @@ async fn put(
     camera: Option<&str>,
     bytes: Vec<u8>,
 ) -> Value {
-    let camera = camera.map_or(String::new(), |c| format!("&camera={c}"));
-    let r = server
-        .client
-        .put(server.url(&format!(
-            "/api/v1/takes/{take}/assets/{name}?kind={kind}{camera}"
-        )))
-        .bearer_auth(&server.admin)
-        .header("x-checksum-sha256", sha256_hex(&bytes))
-        .body(bytes)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 201, "PUT {name}");
-    r.json().await.unwrap()
+    let (status, asset) = server.put_asset(take, name, kind, camera, bytes).await;
+    assert_eq!(status, 201, "PUT {name}: {asset}");
+    asset
 }
 
 /// A take at `fps` in a new session; returns its id.

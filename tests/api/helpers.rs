@@ -167,6 +167,31 @@ impl TestServer {
         take["id"].as_str().expect("id").to_owned()
     }
 
+    /// `PUT /api/v1/takes/{take}/assets/{name}?kind=KIND[&camera=…]` with the bytes' SHA-256, as
+    /// the admin; returns the status and the body.
+    pub async fn put_asset(
+        &self,
+        take: &str,
+        name: &str,
+        kind: &str,
+        camera: Option<&str>,
+        bytes: Vec<u8>,
+    ) -> (u16, Value) {
+        let camera = camera.map_or(String::new(), |c| format!("&camera={c}"));
+        let r = self
+            .client
+            .put(self.url(&format!(
+                "/api/v1/takes/{take}/assets/{name}?kind={kind}{camera}"
+            )))
+            .bearer_auth(&self.admin)
+            .header("x-checksum-sha256", sha256_hex(&bytes))
+            .body(bytes)
+            .send()
+            .await
+            .unwrap();
+        status_json(r).await
+    }
+
     /// Polls `GET /api/v1/jobs/{id}` until the job is in state `want` (up to 15 s).
     pub async fn wait_for_job(&self, id: &str, want: &str) -> Value {
         for _ in 0..300 {

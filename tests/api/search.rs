@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use crate::helpers::{Backend, TestServer, sha256_hex};
+use crate::helpers::{Backend, TestServer};
 
 /// Creates a work of `tradition`, a session of it and a take; returns the take id.
 async fn take_of(server: &TestServer, tradition: &str) -> String {
@@ -38,18 +38,10 @@ async fn notated_motion(server: &TestServer, take: &str, seed: usize) -> Value {
     let m = formats::synth::humanoid_take(1200 + 60 * seed, 60.0);
     let mut bytes = Vec::new();
     formats::bvh::write(&mut bytes, &m).unwrap();
-    let r = server
-        .client
-        .put(server.url(&format!(
-            "/api/v1/takes/{take}/assets/dance{seed}.bvh?kind=mocap"
-        )))
-        .bearer_auth(&server.admin)
-        .header("x-checksum-sha256", sha256_hex(&bytes))
-        .body(bytes)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 201);
+    let (status, asset) = server
+        .put_asset(take, &format!("dance{seed}.bvh"), "mocap", None, bytes)
+        .await;
+    assert_eq!(status, 201, "{asset}");
     for _ in 0..600 {
         let (_, page) = server
             .get_json(&format!("/api/v1/motions?take={take}"), &server.admin)

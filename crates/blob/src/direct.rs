@@ -182,12 +182,9 @@ mod tests {
             .collect()
     }
 
-    /// Appends in pieces of every awkward size, from unaligned start offsets, and checks the
-    /// file byte for byte against what was sent.
-    #[test]
-    fn unaligned_appends_land_byte_for_byte() {
-        // Under `target/` when it exists: `/tmp` may be a tmpfs that refuses O_DIRECT, and
-        // then this test would only exercise the fallback.
+    /// An empty file opened buffered, in a temp dir under `target/` when it exists: `/tmp` may
+    /// be a tmpfs that refuses O_DIRECT, and then the tests would only exercise the fallback.
+    fn scratch_file() -> (tempfile::TempDir, std::path::PathBuf, File) {
         let parent = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target");
         let dir = if parent.is_dir() {
             tempfile::tempdir_in(parent).unwrap()
@@ -202,6 +199,14 @@ mod tests {
             .write(true)
             .open(&path)
             .unwrap();
+        (dir, path, buffered)
+    }
+
+    /// Appends in pieces of every awkward size, from unaligned start offsets, and checks the
+    /// file byte for byte against what was sent.
+    #[test]
+    fn unaligned_appends_land_byte_for_byte() {
+        let (_dir, path, buffered) = scratch_file();
         let first = bytes(1000, 1);
         buffered.write_all_at(&first, 0).unwrap();
         let mut expect = first.clone();
@@ -239,20 +244,7 @@ mod tests {
 
     #[test]
     fn discard_drops_the_carry() {
-        let parent = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target");
-        let dir = if parent.is_dir() {
-            tempfile::tempdir_in(parent).unwrap()
-        } else {
-            tempfile::tempdir().unwrap()
-        };
-        let path = dir.path().join("f");
-        let buffered = OpenOptions::new()
-            .create(true)
-            .truncate(true)
-            .read(true)
-            .write(true)
-            .open(&path)
-            .unwrap();
+        let (_dir, path, buffered) = scratch_file();
         let Some(mut d) = DirectAppender::open(&path) else {
             return;
         };

@@ -97,7 +97,8 @@ impl SpaceWatch {
 /// max(write, hash) + fsync rather than hash + fsync. Buffers are moved to the thread, not
 /// copied, and come back through a second channel for reuse. Written by hand on a std thread
 /// and bounded channels because no crate offers a "hash behind the writer" primitive; the
-/// bound ([`LANE_BYTES`], counted in buffers of the larger dispatch size) keeps memory fixed when hashing is slower than the disk.
+/// bound ([`LANE_BYTES`], counted in buffers of the larger dispatch size) keeps memory fixed
+/// when hashing is slower than the disk.
 #[derive(Debug)]
 pub(crate) struct HashLane {
     tx: std::sync::mpsc::SyncSender<Vec<u8>>,
@@ -195,11 +196,17 @@ impl Job {
             self.write_and_hash().map(|()| self.written += n)
         };
         if let Err(e) = result {
-            self.hasher = None;
-            self.lane = None;
-            self.direct = None;
+            self.forget_state();
             self.error = Some(io_err("write", &self.path, e));
         }
+    }
+
+    /// After a write failed part-way, the file and any hash or held-back bytes no longer agree:
+    /// drop them (the file's length stays the resume point; finalize re-hashes from disk).
+    fn forget_state(&mut self) {
+        self.hasher = None;
+        self.lane = None;
+        self.direct = None;
     }
 
     /// Upload path: writes the buffer (direct where it can) and moves it to the hash lane.
@@ -290,9 +297,7 @@ impl Job {
             match direct.flush(&self.file, self.written) {
                 Ok(end) => self.written = end,
                 Err(e) => {
-                    self.hasher = None;
-                    self.lane = None;
-                    self.direct = None;
+                    self.forget_state();
                     return Err(io_err("write", &self.path, e));
                 }
             }

@@ -513,7 +513,7 @@ pub fn notate(motion: &Motion, options: &NotateOptions) -> Result<Score, NotateE
     let speeds: Vec<Vec<f64>> = (0..parts.len())
         .map(|k| segment_speed(&local[k], motion.fps))
         .collect();
-    let own: Vec<Vec<usize>> = speeds.iter().map(|s| stops(s, 25.0, 10.0)).collect();
+    let own: Vec<Vec<usize>> = speeds.iter().map(|s| segment_stops(s)).collect();
     let cuts: Vec<Vec<usize>> = (0..parts.len())
         .map(|k| {
             let mut c = match parts[k].3 {
@@ -1044,28 +1044,33 @@ fn stop_kernel(fps: f64) -> Vec<f64> {
     gaussian(2 * (3.0 * sigma).ceil() as usize + 1, sigma)
 }
 
-/// Stops of one segment: its direction (in its cross) comes to rest after turning faster than 25°/s.
-fn segment_stops(dirs: &[Option<Vector3<f64>>], fps: f64) -> Vec<usize> {
-    stops(&segment_speed(dirs, fps), 25.0, 10.0)
+/// A segment is moving once it turns faster than this (degrees per second)…
+const SEGMENT_HI: f64 = 25.0;
+/// …and still moving until it turns slower than this.
+const SEGMENT_LO: f64 = 10.0;
+
+/// Stops of one segment, from its turning speed ([`segment_speed`]): its direction (in its cross)
+/// comes to rest after turning faster than [`SEGMENT_HI`].
+fn segment_stops(speed: &[f64]) -> Vec<usize> {
+    stops(speed, SEGMENT_HI, SEGMENT_LO)
 }
 
 /// Whether a segment is in the middle of a straight swing at frame `f`: moving at more than
 /// [`MID_SWING`] of the peak speed of the movement `f` lies in (from the segment's own stop before
-/// `f` to the one after, within the run of frames above the stops' `lo` of 10°/s), along the arc
+/// `f` to the one after, within the run of frames above [`SEGMENT_LO`]), along the arc
 /// from where that movement set off to where it arrives (its direction at `f` within
 /// [`STRAIGHT_DEG`] of the great circle between them). A curved path (an arm circle) passes
 /// through its directions on purpose, and is cut as LabanEditor cuts it.
 fn mid_swing(speed: &[f64], dirs: &[Option<Vector3<f64>>], own_stops: &[usize], f: usize) -> bool {
-    const LO: f64 = 10.0;
-    if speed[f] < LO {
+    if speed[f] < SEGMENT_LO {
         return false;
     }
     let mut a = f;
-    while a > 0 && speed[a - 1] >= LO {
+    while a > 0 && speed[a - 1] >= SEGMENT_LO {
         a -= 1;
     }
     let mut b = f;
-    while b + 1 < speed.len() && speed[b + 1] >= LO {
+    while b + 1 < speed.len() && speed[b + 1] >= SEGMENT_LO {
         b += 1;
     }
     let i = own_stops.partition_point(|&s| s < f);
@@ -1191,7 +1196,7 @@ fn lower_body_stops(
                 Some(Vector3::new(ang.cos(), ang.sin(), 0.0))
             })
             .collect();
-        out.extend(segment_stops(&bend, fps));
+        out.extend(segment_stops(&segment_speed(&bend, fps)));
     }
     out.sort_unstable();
     out.dedup();
@@ -1488,7 +1493,7 @@ mod tests {
             })
             .collect();
         let speed = segment_speed(&straight, fps);
-        let own = stops(&speed, 25.0, 10.0);
+        let own = segment_stops(&speed);
         assert!(mid_swing(&speed, &straight, &own, 30));
         assert!(!mid_swing(&speed, &straight, &own, 16));
         assert!(!mid_swing(&speed, &straight, &own, 5));
@@ -1503,7 +1508,7 @@ mod tests {
             })
             .collect();
         let speed = segment_speed(&circle, fps);
-        let own = stops(&speed, 25.0, 10.0);
+        let own = segment_stops(&speed);
         for f in [15, 30, 45] {
             assert!(!mid_swing(&speed, &circle, &own, f), "frame {f}");
         }

@@ -668,6 +668,24 @@ impl Store {
         };
         Ok(Page { items, next_cursor })
     }
+
+    /// Every record the filter matches, in creation order, following the cursor a page of
+    /// 1000 at a time. For collections that stay small (a take's cameras, assets, motions).
+    pub async fn list_all<T: Entity>(
+        &self,
+        filter: &ListFilter,
+    ) -> Result<Vec<Record<T>>, StoreError> {
+        let mut out = Vec::new();
+        let mut cursor = None;
+        loop {
+            let page = self.list::<T>(filter, cursor, 1000).await?;
+            out.extend(page.items);
+            match page.next_cursor.and_then(|c| Uuid::parse_str(&c).ok()) {
+                Some(c) => cursor = Some(c),
+                None => return Ok(out),
+            }
+        }
+    }
 }
 
 #[cfg(test)]
