@@ -8,8 +8,10 @@
 //! not have, so an append is split three ways:
 //! - the *head*, up to the next block boundary of the file, goes through the ordinary
 //!   (buffered) handle;
-//! - whole blocks are copied into an aligned staging buffer and written through the direct
-//!   handle;
+//! - whole blocks are written through the direct handle: from where they are when the
+//!   caller's buffer is laid out in phase with the file (block-aligned addresses for
+//!   block-aligned offsets; the upload sink does this, see [`phase_pad`]), else copied into an
+//!   aligned staging buffer first;
 //! - the *carry*, the last partial block, waits for the next call and is written buffered by
 //!   [`DirectAppender::flush`] (before an fsync).
 //!
@@ -98,15 +100,24 @@ impl DirectAppender {
             self.carry.extend_from_slice(rest);
             return Ok(Appended::Done(end));
         }
-        if self.stage.len() < whole + BLOCK {
-            self.stage.resize(whole + BLOCK, 0);
-        }
-        let start = self.stage.as_ptr().align_offset(BLOCK);
-        let stage = &mut self.stage[start..start + whole];
-        stage[..carried].copy_from_slice(&self.carry);
+        // Bytes that already sit on an aligned address (the caller lays its buffers out in
+        // phase with the file) are written from where they are; otherwise they are copied
+        // into the aligned staging buffer, behind the carry.
+        let in_place = carried == 0 && (rest.as_ptr() as usize).is_multiple_of(BLOCK);
         let from_rest = whole - carried;
-        stage[carried..].copy_from_slice(&rest[..from_rest]);
-        match self.file.write_all_at(stage, end) {
+        let blocks: &[u8] = if in_place {
+            &rest[..whole]
+        } else {
+            if self.stage.len() < whole + BLOCK {
+                self.stage.resize(whole + BLOCK, 0);
+            }
+            let start = self.stage.as_ptr().align_offset(BLOCK);
+            let stage = &mut self.stage[start..start + whole];
+            stage[..carried].copy_from_slice(&self.carry);
+            stage[carried..].copy_from_slice(&rest[..from_rest]);
+            &self.stage[start..start + whole]
+        };
+        match self.file.write_all_at(blocks, end) {
             Ok(()) => {}
             Err(e) if e.raw_os_error() == Some(EINVAL) && file_len(buffered)? == end => {
                 // Nothing was written: hand the carry back as file bytes and stop.
@@ -141,6 +152,14 @@ impl DirectAppender {
     pub(crate) fn discard(&mut self) {
         self.carry.clear();
     }
+}
+
+/// Bytes to put in front of a buffer at `addr` so that its data starts in phase with file
+/// offset `offset`: at an address whose remainder modulo [`BLOCK`] is the offset's. Whole blocks
+/// of such a buffer can be written with `O_DIRECT` without a copy.
+pub(crate) fn phase_pad(addr: usize, offset: u64) -> usize {
+    let want = (offset % BLOCK as u64) as usize;
+    (want + BLOCK - addr % BLOCK) % BLOCK
 }
 
 /// Opens (with `create`, creates) `path` for writing with `O_DIRECT`; `None` where the
@@ -240,6 +259,52 @@ mod tests {
         buffered.sync_all().unwrap();
         assert_eq!(end, expect.len() as u64);
         assert_eq!(std::fs::read(&path).unwrap(), expect);
+    }
+
+    /// Buffers laid out in phase with the file (as the upload sink lays them out) are written
+    /// from where they are: the staging buffer is never used.
+    #[test]
+    fn in_phase_buffers_are_written_without_a_copy() {
+        let (_dir, path, buffered) = scratch_file();
+        let Some(mut d) = DirectAppender::open(&path) else {
+            return;
+        };
+        let mut expect = Vec::new();
+        let mut end = 0u64;
+        for (k, n) in [1000usize, 3096 + (1 << 20), 5000, 100]
+            .into_iter()
+            .enumerate()
+        {
+            let b = bytes(n, k as u8);
+            let mut buf = Vec::with_capacity(n + BLOCK);
+            let at = end + d.pending() as u64;
+            // The carry must be empty for bytes to go out in place: only start after a flush.
+            end = d.flush(&buffered, end).unwrap();
+            assert_eq!(end, at);
+            let pad = phase_pad(buf.as_ptr() as usize, end);
+            buf.resize(pad, 0);
+            buf.extend_from_slice(&b);
+            match d.append(&buffered, end, &buf[pad..]).unwrap() {
+                Appended::Done(e) => end = e,
+                Appended::Refused { .. } => return,
+            }
+            expect.extend_from_slice(&b);
+        }
+        end = d.flush(&buffered, end).unwrap();
+        assert_eq!(end, expect.len() as u64);
+        assert!(d.stage.is_empty(), "a buffer in phase was copied");
+        assert_eq!(std::fs::read(&path).unwrap(), expect);
+    }
+
+    #[test]
+    fn phase_pad_puts_data_in_phase() {
+        for addr in [0usize, 1, 4095, 4096, 12_345] {
+            for offset in [0u64, 1, 1000, 4096, 10_000] {
+                let pad = phase_pad(addr, offset);
+                assert!(pad < BLOCK);
+                assert_eq!((addr + pad) % BLOCK, (offset % BLOCK as u64) as usize);
+            }
+        }
     }
 
     #[test]

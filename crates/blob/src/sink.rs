@@ -4,21 +4,25 @@
 //! `spawn_blocking` task that writes it while a scoped thread hashes it, so hashing never runs
 //! on an async worker thread, and the next buffer fills while the previous one is written (one
 //! write in flight at most; memory per sink is about twice the larger of a received frame and
-//! 1 MiB). Uploads differ: their hash runs on a [`HashLane`] behind the writes, and where the
-//! filesystem allows, whole blocks bypass the page cache (`direct.rs`) in buffers of
-//! [`DIRECT_DISPATCH_BYTES`]. An error from a write surfaces on a later call (`write`,
-//! `finish`, `into_job`). It owns no path policy: callers decide where the file lives and what
-//! happens after it is synced.
+//! 1 MiB). Uploads differ: their hash runs on a [`HashLane`] behind the writes; one blocking
+//! task writes for the whole append, taking full buffers from a queue of
+//! [`QUEUE_BUFFERS`], so the receiver never waits for a write unless the disk falls that far
+//! behind; and where the filesystem allows, whole blocks bypass the page cache (`direct.rs`)
+//! in buffers of [`DIRECT_DISPATCH_BYTES`]. An error from a write surfaces on a later call
+//! (`write`, `finish`, `into_job`). It owns no path policy: callers decide where the file lives
+//! and what happens after it is synced.
 
 use std::fs::File;
 use std::io;
 use std::os::unix::fs::FileExt as _;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use sha2::{Digest as _, Sha256};
 use tokio::task::JoinHandle;
 
-use crate::direct::{Appended, DirectAppender};
+use crate::direct::{Appended, BLOCK as DIRECT_BLOCK, DirectAppender, phase_pad};
 use crate::error::{BlobError, Result, io_err};
 
 /// Buffered bytes that trigger a write. Large enough that a stream of small HTTP frames costs
@@ -32,6 +36,19 @@ pub(crate) const DIRECT_DISPATCH_BYTES: usize = 2 << 20;
 
 /// Bytes that may wait for an upload's hash thread.
 const LANE_BYTES: usize = 64 << 20;
+
+/// Full buffers that may wait for an upload's writer task. With one more being written, a
+/// whole 8 MiB tus chunk of 2 MiB buffers is received without waiting for the disk, and the
+/// writer always has the next buffer at hand: measured (`bench ingest`), the receiver of a
+/// one-write-in-flight pipeline spent 4.4 of its 5.3 ms per chunk waiting, and each hand-over
+/// to a fresh blocking task left the disk idle for a while. An upload's append holds at most
+/// this many buffers plus the one being filled and the one being written (about 3 MiB each),
+/// besides its hash lane's [`LANE_BYTES`].
+const QUEUE_BUFFERS: usize = 4;
+
+/// Room beyond the dispatch size in a receive buffer, so the frame that fills it (hyper hands
+/// over up to about 400 KB at a time) does not make it reallocate and copy.
+const FRAME_ROOM: usize = 1 << 20;
 
 /// Buffers at least this large are hashed on a second thread while they are written; for
 /// smaller ones (the tail of a body, small blobs) a thread costs more than it saves.
@@ -101,7 +118,8 @@ impl SpaceWatch {
 /// when hashing is slower than the disk.
 #[derive(Debug)]
 pub(crate) struct HashLane {
-    tx: std::sync::mpsc::SyncSender<Vec<u8>>,
+    /// A buffer and the number of padding bytes in front of its data.
+    tx: std::sync::mpsc::SyncSender<(Vec<u8>, usize)>,
     spare: std::sync::mpsc::Receiver<Vec<u8>>,
     handle: std::thread::JoinHandle<Option<Sha256>>,
 }
@@ -112,15 +130,15 @@ impl HashLane {
     /// `None` if no thread can be started.
     pub(crate) fn spawn(start: crate::local::HashState) -> Option<Self> {
         let depth = LANE_BYTES / DIRECT_DISPATCH_BYTES;
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(depth);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(Vec<u8>, usize)>(depth);
         let (spare_tx, spare) = std::sync::mpsc::sync_channel::<Vec<u8>>(2);
         let handle = std::thread::Builder::new()
             .name("upload-hash".into())
             .spawn(move || {
                 let mut hasher = start.resolve();
-                for mut buf in rx {
+                for (mut buf, pad) in rx {
                     if let Some(h) = hasher.as_mut() {
-                        h.update(&buf);
+                        h.update(&buf[pad..]);
                     }
                     buf.clear();
                     // Two spares are plenty; the rest are freed.
@@ -132,10 +150,11 @@ impl HashLane {
         Some(Self { tx, spare, handle })
     }
 
-    /// Hands `buf` to the hash thread; returns an empty buffer to fill next (a returned one,
-    /// or a new one of `capacity`). `Err` gives `buf` back if the thread is gone.
-    fn send(&self, buf: Vec<u8>, capacity: usize) -> Result<Vec<u8>, Vec<u8>> {
-        self.tx.send(buf).map_err(|e| e.0)?;
+    /// Hands `buf` (whose data starts after `pad` bytes) to the hash thread; returns an empty
+    /// buffer to fill next (a returned one, or a new one of `capacity`). `Err` gives `buf`
+    /// back if the thread is gone.
+    fn send(&self, buf: Vec<u8>, pad: usize, capacity: usize) -> Result<Vec<u8>, Vec<u8>> {
+        self.tx.send((buf, pad)).map_err(|e| e.0.0)?;
         Ok(self
             .spare
             .try_recv()
@@ -176,16 +195,18 @@ pub(crate) struct Job {
     /// block of accepted bytes may wait in it, written by `sync`.
     direct: Option<DirectAppender>,
     buf: Vec<u8>,
+    /// Padding in front of `buf`'s data (which starts in phase with the file for direct writes).
+    pad: usize,
     error: Option<BlobError>,
     space: SpaceWatch,
 }
 
 impl Job {
     fn run(&mut self) {
-        if self.error.is_some() || self.buf.is_empty() {
+        if self.error.is_some() || self.buf.len() <= self.pad {
             return;
         }
-        let n = self.buf.len() as u64;
+        let n = (self.buf.len() - self.pad) as u64;
         if let Err(e) = self.space.before_write(n) {
             self.error = Some(e);
             return;
@@ -214,12 +235,14 @@ impl Job {
     fn write_to_lane(&mut self) -> io::Result<()> {
         let capacity = self.buf.capacity().max(DISPATCH_BYTES);
         let buf = std::mem::take(&mut self.buf);
+        let pad = std::mem::take(&mut self.pad);
+        let data = &buf[pad..];
         let mut from = 0;
         if let Some(direct) = &mut self.direct {
-            match direct.append(&self.file, self.written, &buf) {
+            match direct.append(&self.file, self.written, data) {
                 Ok(Appended::Done(end)) => {
                     self.written = end;
-                    from = buf.len();
+                    from = data.len();
                 }
                 Ok(Appended::Refused { from: f, end }) => {
                     tracing::debug!(path = %self.path.display(), "O_DIRECT refused; writing buffered");
@@ -233,15 +256,15 @@ impl Job {
                 }
             }
         }
-        if from < buf.len() {
-            if let Err(e) = self.file.write_all_at(&buf[from..], self.written) {
+        if from < data.len() {
+            if let Err(e) = self.file.write_all_at(&data[from..], self.written) {
                 self.buf = buf;
                 return Err(e);
             }
-            self.written += (buf.len() - from) as u64;
+            self.written += (data.len() - from) as u64;
         }
         let lane = self.lane.as_ref().expect("write_to_lane needs a lane");
-        match lane.send(buf, capacity) {
+        match lane.send(buf, pad, capacity) {
             Ok(next) => self.buf = next,
             Err(buf) => {
                 // The hash thread is gone (it panicked): the upload will be re-hashed from disk,
@@ -319,8 +342,51 @@ impl Job {
 enum State {
     Idle(Box<Job>),
     Busy(JoinHandle<Box<Job>>),
+    /// Uploads: a writer task owns the job for the rest of the append.
+    Queued(Writer),
     /// Only seen if a blocking task panicked; the file handle is lost with it.
     Lost,
+}
+
+/// One blocking task that writes every buffer of an append, in order, as it arrives through a
+/// bounded queue; emptied buffers come back through `spare` for reuse. The task stops at the
+/// first error (raising `failed`, so the receiver learns of it without waiting) and returns
+/// the job when the queue closes.
+#[derive(Debug)]
+struct Writer {
+    /// A buffer and the padding in front of its data.
+    tx: tokio::sync::mpsc::Sender<(Vec<u8>, usize)>,
+    spare: std::sync::mpsc::Receiver<Vec<u8>>,
+    failed: Arc<AtomicBool>,
+    task: JoinHandle<Box<Job>>,
+}
+
+impl Writer {
+    fn start(mut job: Box<Job>) -> Self {
+        let (tx, mut rx) = tokio::sync::mpsc::channel::<(Vec<u8>, usize)>(QUEUE_BUFFERS);
+        let (spare_tx, spare) = std::sync::mpsc::sync_channel(QUEUE_BUFFERS);
+        let failed = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&failed);
+        let task = tokio::task::spawn_blocking(move || {
+            while let Some((buf, pad)) = rx.blocking_recv() {
+                job.buf = buf;
+                job.pad = pad;
+                job.run();
+                if job.error.is_some() {
+                    flag.store(true, Ordering::Release);
+                    break;
+                }
+                let _ = spare_tx.try_send(std::mem::take(&mut job.buf));
+            }
+            job
+        });
+        Self {
+            tx,
+            spare,
+            failed,
+            task,
+        }
+    }
 }
 
 /// A pipelined, hashing appender. See the module docs.
@@ -328,11 +394,18 @@ enum State {
 pub(crate) struct Sink {
     state: State,
     pending: Vec<u8>,
+    /// Padding in front of `pending`'s data: with `in_phase`, the data starts at an address
+    /// in phase with its file offset ([`phase_pad`]), so the writer writes it without a copy.
+    pending_pad: usize,
+    /// Lay buffers out in phase with the file and cut them at block boundaries (direct writes).
+    in_phase: bool,
     /// Buffered bytes that trigger a write ([`DISPATCH_BYTES`], or
     /// [`DIRECT_DISPATCH_BYTES`] for direct writes).
     dispatch_bytes: usize,
     accepted: u64,
     poisoned: bool,
+    /// Write through a [`Writer`] task (uploads), started at the first dispatch.
+    queued: bool,
 }
 
 impl Sink {
@@ -352,15 +425,19 @@ impl Sink {
             path,
             direct: None,
             buf: Vec::new(),
+            pad: 0,
             error: None,
             space,
         };
         Self {
             state: State::Idle(Box::new(job)),
             pending: Vec::new(),
+            pending_pad: 0,
+            in_phase: false,
             dispatch_bytes: DISPATCH_BYTES,
             accepted: start,
             poisoned: false,
+            queued: false,
         }
     }
 
@@ -379,12 +456,35 @@ impl Sink {
             // Direct writes need the lane: without it the hash is computed from `buf` after a
             // buffered write, in `write_and_hash`.
             job.direct = direct.filter(|_| lane.is_some());
+            sink.queued = lane.is_some();
             job.lane = lane;
             if job.direct.is_some() {
                 sink.dispatch_bytes = DIRECT_DISPATCH_BYTES;
+                sink.in_phase = true;
             }
         }
+        if sink.in_phase {
+            sink.pending = sink.fresh_buffer(None, start);
+        }
         sink
+    }
+
+    /// An empty receive buffer (`spare`, or a new one) laid out for data starting at file
+    /// offset `at`; sets `pending_pad` to match.
+    fn fresh_buffer(&mut self, spare: Option<Vec<u8>>, at: u64) -> Vec<u8> {
+        let mut buf = spare.unwrap_or_default();
+        buf.clear();
+        let room = self.dispatch_bytes + FRAME_ROOM + DIRECT_BLOCK;
+        if buf.capacity() < room {
+            buf = Vec::with_capacity(room);
+        }
+        self.pending_pad = if self.in_phase {
+            phase_pad(buf.as_ptr() as usize, at)
+        } else {
+            0
+        };
+        buf.resize(self.pending_pad, 0);
+        buf
     }
 
     /// Start offset plus every byte accepted by `write` (some may still be buffered).
@@ -392,8 +492,17 @@ impl Sink {
         self.accepted
     }
 
-    /// Waits for the write in flight, if any, and returns the idle job.
+    /// Waits for the write in flight, if any (for a writer task: closes its queue and waits for
+    /// everything queued), and returns the idle job.
     async fn settle(&mut self) -> Result<&mut Box<Job>> {
+        if matches!(self.state, State::Queued(_)) {
+            let State::Queued(writer) = std::mem::replace(&mut self.state, State::Lost) else {
+                unreachable!("matched above");
+            };
+            let Writer { tx, task, .. } = writer;
+            drop(tx);
+            self.state = State::Busy(task);
+        }
         if let State::Busy(handle) = &mut self.state {
             match handle.await {
                 Ok(job) => self.state = State::Idle(job),
@@ -415,7 +524,12 @@ impl Sink {
     }
 
     /// Hands the pending buffer to a blocking task; returns the previous task's error, if any.
-    async fn dispatch(&mut self) -> Result<()> {
+    /// Unless `all`, a sink writing in phase keeps the bytes after the last block boundary for
+    /// the next buffer.
+    async fn dispatch(&mut self, all: bool) -> Result<()> {
+        if self.queued {
+            return self.enqueue(all).await;
+        }
         let job = self.settle().await?;
         if let Some(e) = job.error.take() {
             self.poisoned = true;
@@ -425,12 +539,55 @@ impl Sink {
             return Err(BlobError::Poisoned);
         };
         std::mem::swap(&mut job.buf, &mut self.pending);
+        job.pad = std::mem::take(&mut self.pending_pad);
         self.pending.clear();
         self.state = State::Busy(tokio::task::spawn_blocking(move || {
             job.run();
             job
         }));
         Ok(())
+    }
+
+    /// Queues the pending buffer for the writer task (starting it if need be). An error the
+    /// task has met is returned instead, and the sink is poisoned.
+    async fn enqueue(&mut self, all: bool) -> Result<()> {
+        if matches!(self.state, State::Idle(_)) {
+            let State::Idle(job) = std::mem::replace(&mut self.state, State::Lost) else {
+                unreachable!("matched above");
+            };
+            self.state = State::Queued(Writer::start(job));
+        }
+        let State::Queued(writer) = &mut self.state else {
+            return Err(BlobError::Poisoned);
+        };
+        if !writer.failed.load(Ordering::Acquire) {
+            let spare = writer.spare.try_recv().ok();
+            // The bytes after the last block boundary start the next buffer, so that it begins
+            // block-aligned in the file as well as in memory.
+            let data = self.pending.len() - self.pending_pad;
+            let tail = if self.in_phase && !all {
+                let kept = (self.accepted % DIRECT_BLOCK as u64) as usize;
+                if kept < data { kept } else { 0 }
+            } else {
+                0
+            };
+            let pad = self.pending_pad;
+            let mut next = self.fresh_buffer(spare, self.accepted - tail as u64);
+            let cut = self.pending.len() - tail;
+            next.extend_from_slice(&self.pending[cut..]);
+            self.pending.truncate(cut);
+            let buf = std::mem::replace(&mut self.pending, next);
+            let State::Queued(writer) = &mut self.state else {
+                return Err(BlobError::Poisoned);
+            };
+            if writer.tx.send((buf, pad)).await.is_ok() {
+                return Ok(());
+            }
+        }
+        // The task stopped: at an error, or it panicked (then `settle` says so).
+        self.poisoned = true;
+        let job = self.settle().await?;
+        Err(job.error.take().unwrap_or(BlobError::Poisoned))
     }
 
     /// Accepts `data`; it is written once a full buffer has gathered (or at `finish`).
@@ -440,8 +597,8 @@ impl Sink {
         }
         self.pending.extend_from_slice(data);
         self.accepted += data.len() as u64;
-        if self.pending.len() >= self.dispatch_bytes {
-            self.dispatch().await?;
+        if self.pending.len() - self.pending_pad >= self.dispatch_bytes {
+            self.dispatch(false).await?;
         }
         Ok(())
     }
@@ -451,8 +608,8 @@ impl Sink {
         if self.poisoned {
             return Err(BlobError::Poisoned);
         }
-        if !self.pending.is_empty() {
-            self.dispatch().await?;
+        if self.pending.len() > self.pending_pad {
+            self.dispatch(true).await?;
         }
         let job = self.settle().await?;
         if let Some(e) = job.error.take() {
@@ -464,9 +621,9 @@ impl Sink {
     /// Like `finish`, but returns the job even after a write error, together with that error;
     /// for callers that keep whatever reached the file (`commit_partial`, `rollback`).
     pub(crate) async fn into_job(mut self) -> Result<(Box<Job>, Option<BlobError>)> {
-        if !self.pending.is_empty() && !self.poisoned {
+        if self.pending.len() > self.pending_pad && !self.poisoned {
             // A dispatch error is the previous write's; it is kept in the job's slot below.
-            if let Err(e) = self.dispatch().await {
+            if let Err(e) = self.dispatch(true).await {
                 let job = self.take_job()?;
                 return Ok((job, Some(e)));
             }

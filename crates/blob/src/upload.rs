@@ -380,10 +380,10 @@ fn rehash(file: &mut File, path: &PathBuf) -> Result<Sha256> {
 /// One append to an upload, holding its lock until `commit`, `commit_partial` or `rollback`
 /// (or drop). Created by [`UploadArea::open`].
 ///
-/// Dropping it without one of those keeps the bytes that reached the file but loses up to
-/// about 1 MiB still buffered and the in-memory hash state (so `finalize` will re-read the
-/// file); the offset reported afterwards is the file's length, which stays a correct resume
-/// point.
+/// Dropping it without one of those keeps the bytes that reached the file (buffers already
+/// queued for the writer are still written) but loses the receive buffer being filled (up to
+/// about 3 MiB) and the in-memory hash state (so `finalize` will re-read the file); the
+/// offset reported afterwards is the file's length, which stays a correct resume point.
 #[derive(Debug)]
 pub struct UploadFile {
     area: UploadArea,

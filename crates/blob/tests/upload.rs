@@ -370,3 +370,39 @@ async fn append_refused_for_headroom_changes_nothing() {
         "a refused append changes nothing"
     );
 }
+
+/// Frames of every awkward size, over several appends that start at unaligned offsets: small
+/// ones, ones that straddle the writer's buffer size, and ones too large for a receive buffer
+/// (those are written through the direct handle's staging copy rather than in place). The
+/// upload must come out byte for byte, with the hash of exactly those bytes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn awkward_frames_over_several_appends_land_byte_for_byte() {
+    let (_dir, store) = store(0).await;
+    let area = store.uploads();
+    let id = UploadId::new_random();
+    area.create(&id).await.unwrap();
+    let sizes: [&[usize]; 4] = [
+        &[1, 4095, 4097, 700_000, 2 << 20, 13],
+        &[4 << 20, 5, (2 << 20) - 1, 4096, 1 << 20],
+        &[(5 << 20) + 3],
+        &[8191, 1_500_000, 1_500_000, 1_500_000, 77],
+    ];
+    let mut expect = Vec::new();
+    for (k, frames) in sizes.iter().enumerate() {
+        let start = expect.len() as u64;
+        let mut f = area.open(&id, start).await.unwrap();
+        for (i, &n) in frames.iter().enumerate() {
+            let bytes = data(n, (k * 16 + i) as u64);
+            f.write(&bytes).await.unwrap();
+            expect.extend_from_slice(&bytes);
+        }
+        assert_eq!(f.commit().await.unwrap(), expect.len() as u64);
+        assert_eq!(area.offset(&id).await.unwrap(), expect.len() as u64);
+    }
+    let info = area
+        .finalize(&id, Some(sha(&expect)), Some(expect.len() as u64))
+        .await
+        .unwrap();
+    assert_eq!(info.digest, sha(&expect));
+    assert!(read_blob(&store, &info.digest).await == expect);
+}
