@@ -475,6 +475,10 @@ pub struct ServeArgs {
     /// Allow reading without a token (for public archives). Writes always need a token.
     #[arg(long, env = "ORCHESIS_ANONYMOUS_READ")]
     pub anonymous_read: bool,
+    /// Accept the parameters that exist only for the test suite (an estimate job's
+    /// `interrupt_after_chunks`); off, they are refused as unknown fields. Not for production.
+    #[arg(long, env = "ORCHESIS_TEST_HOOKS", hide = true)]
+    pub test_hooks: bool,
     /// Largest accepted upload, in bytes.
     #[arg(long, env = "ORCHESIS_MAX_UPLOAD_BYTES", default_value_t = 1 << 40)]
     pub max_upload_bytes: u64,

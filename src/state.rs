@@ -11,6 +11,8 @@ use crate::metrics::Metrics;
 #[derive(Debug, Clone)]
 pub struct Settings {
     pub anonymous_read: bool,
+    /// Test-only parameters are accepted (`--test-hooks`).
+    pub test_hooks: bool,
     pub max_upload_bytes: u64,
     pub chunk_body_limit: usize,
     pub json_body_limit: usize,
@@ -25,6 +27,7 @@ impl Settings {
     pub fn from_args(args: &crate::config::ServeArgs) -> Self {
         Self {
             anonymous_read: args.anonymous_read,
+            test_hooks: args.test_hooks,
             max_upload_bytes: args.max_upload_bytes,
             chunk_body_limit: args.chunk_body_limit,
             json_body_limit: args.json_body_limit,

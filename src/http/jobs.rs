@@ -120,6 +120,15 @@ async fn enqueue_estimate(
     priority: i64,
     max_attempts: i64,
 ) -> ApiResult<Job> {
+    if params.interrupt_after_chunks.is_some() && !state.settings.test_hooks {
+        // A test hook, not a feature: refused as the unknown field it is to clients.
+        let mut e = ApiError::invalid(vec![store::FieldError::new(
+            "/interrupt_after_chunks",
+            "unknown field `interrupt_after_chunks`",
+        )]);
+        e.code = "unknown-field";
+        return Err(e);
+    }
     let problems = params.problems();
     if !problems.is_empty() {
         return Err(ApiError::invalid(problems));

@@ -67,7 +67,8 @@ pub struct EstimateParams {
     pub chunk_frames: u32,
     /// For tests of resumption: the job's first attempt fails (retryably) after writing this
     /// many checkpoints, as a crash there would; the retry resumes from the last one. Left out
-    /// of the OpenAPI document: it is no feature for clients.
+    /// of the OpenAPI document, and refused as an unknown field unless the server runs with
+    /// `--test-hooks`: it is no feature for clients.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(ignore)]
     pub interrupt_after_chunks: Option<u32>,

@@ -316,7 +316,10 @@ async fn end_to_end(server: TestServer, label: &str) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn estimate_job_resumes_from_its_last_checkpoint_with_the_same_motion() {
     let started = Instant::now();
-    let server = TestServer::start().await;
+    // `interrupt_after_chunks` is a test hook, accepted only with `--test-hooks`.
+    let server = TestServer::start_with(Backend::Sqlite, &["--test-hooks"])
+        .await
+        .expect("server starts");
     let tmp = tempfile::tempdir().unwrap();
     synth(tmp.path());
     let take = upload_take(&server, tmp.path()).await;
@@ -479,6 +482,13 @@ async fn estimate_job_refuses_takes_and_parameters_that_cannot_work() {
             "/views/1",
         ),
         (json!({"bogus": true}), 422, "unknown-field", "/bogus"),
+        // The resumption test's hook, on a server not started with `--test-hooks`.
+        (
+            json!({"interrupt_after_chunks": 1}),
+            422,
+            "unknown-field",
+            "/interrupt_after_chunks",
+        ),
         (json!([1, 2]), 422, "invalid-field", ""),
     ] {
         let r = post(path.clone(), body.clone(), admin.clone()).await;
