@@ -34,7 +34,7 @@ use store::{FieldError, ListFilter, Record, Store, StoreError};
 use tokio::io::AsyncWriteExt;
 use uuid::Uuid;
 
-use super::import::{calibration_of, store_error, store_motion_json};
+use super::import::{calibration_of, motion_info, store_error, store_motion_json};
 use super::{JobContext, JobEnv, JobError};
 use crate::estimate_cli::{self, CameraSource, Estimation, EstimationState, Settings};
 
@@ -818,8 +818,6 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         .block_on(env.store.put_motion(
             &actor,
             MotionInfo {
-                take_id,
-                asset_id: None,
                 name: format!(
                     "estimate from {} (seed {}{})",
                     names.join(", "),
@@ -827,16 +825,8 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
                     if params.no_adapt { ", classic APF" } else { "" }
                 ),
                 format: "estimate".to_owned(),
-                data_kind: "channels".to_owned(),
-                fps: m.fps,
-                frame_count: m.frame_count() as i64,
-                joint_count: m.skeleton.joints().len() as i64,
-                duration_ms: (m.duration_secs() * 1000.0).round() as i64,
-                sha256: info.digest.to_hex(),
-                size: info.len as i64,
                 warnings,
-                source_key: job.result_key.clone(),
-                score_sha256: None,
+                ..motion_info(m, &info, take_id, &job.result_key)
             },
         ))
         .map_err(store_error)?;

@@ -89,31 +89,16 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
     ctx.report(2, 3, "recording");
 
     let record = rt
-        .block_on(
-            env.store.put_motion(
-                &format!("job:{}", job.id),
-                MotionInfo {
-                    take_id: asset.data.take_id,
-                    asset_id: Some(asset.id),
-                    name: asset.data.name.clone(),
-                    format: format.name().to_owned(),
-                    data_kind: match m.data {
-                        MotionData::Channels { .. } => "channels",
-                        MotionData::Positions { .. } => "positions",
-                    }
-                    .to_owned(),
-                    fps: m.fps,
-                    frame_count: m.frame_count() as i64,
-                    joint_count: m.skeleton.joints().len() as i64,
-                    duration_ms: (m.duration_secs() * 1000.0).round() as i64,
-                    sha256: info.digest.to_hex(),
-                    size: info.len as i64,
-                    warnings: imported.warnings.clone(),
-                    source_key: job.result_key.clone(),
-                    score_sha256: None,
-                },
-            ),
-        )
+        .block_on(env.store.put_motion(
+            &format!("job:{}", job.id),
+            MotionInfo {
+                asset_id: Some(asset.id),
+                name: asset.data.name.clone(),
+                format: format.name().to_owned(),
+                warnings: imported.warnings.clone(),
+                ..motion_info(m, &info, asset.data.take_id, &job.result_key)
+            },
+        ))
         .map_err(store_error)?;
     // Every stored motion is written down as a Labanotation score next.
     rt.block_on(env.store.enqueue(
@@ -165,6 +150,37 @@ pub(super) fn store_motion_json(
         rt.block_on(writer.write(&buf[..n])).map_err(store_err)?;
     }
     rt.block_on(writer.finish(None, None)).map_err(store_err)
+}
+
+/// The motion record of `m`, stored as `info` by the job with `source_key`, for `take_id`: the
+/// figures derived from the motion and its blob, with no asset, name, format or warnings (the
+/// caller sets those).
+pub(super) fn motion_info(
+    m: &motion::Motion,
+    info: &blob::BlobInfo,
+    take_id: uuid::Uuid,
+    source_key: &str,
+) -> MotionInfo {
+    MotionInfo {
+        take_id,
+        asset_id: None,
+        name: String::new(),
+        format: String::new(),
+        data_kind: match m.data {
+            MotionData::Channels { .. } => "channels",
+            MotionData::Positions { .. } => "positions",
+        }
+        .to_owned(),
+        fps: m.fps,
+        frame_count: m.frame_count() as i64,
+        joint_count: m.skeleton.joints().len() as i64,
+        duration_ms: (m.duration_secs() * 1000.0).round() as i64,
+        sha256: info.digest.to_hex(),
+        size: info.len as i64,
+        warnings: Vec::new(),
+        source_key: source_key.to_owned(),
+        score_sha256: None,
+    }
 }
 
 /// Calibration files are small: larger ones are not calibrations.

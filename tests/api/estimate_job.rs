@@ -99,6 +99,17 @@ async fn cameras(server: &TestServer, take: &str, n: usize) -> Vec<(String, Stri
     panic!("the take never had {n} cameras");
 }
 
+/// The file names in `dir`, sorted: one per frame of the synthetic take.
+fn frame_files(dir: &std::path::Path) -> Vec<String> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), FRAMES);
+    files
+}
+
 /// Uploads the synthetic take in `dir` onto a new take: the calibration (whose import makes the
 /// cameras), cam_01 and cam_02 as one image-sequence asset per frame, cam_03 as a tar archive,
 /// every clean plate (without a camera, named as synth names it) and keypoint file.
@@ -128,13 +139,7 @@ async fn upload_take(server: &TestServer, dir: &Path) -> String {
             )
             .await;
         } else {
-            let mut files: Vec<_> = std::fs::read_dir(dir.join(name))
-                .unwrap()
-                .map(|e| e.unwrap().file_name().into_string().unwrap())
-                .collect();
-            files.sort();
-            assert_eq!(files.len(), FRAMES);
-            for f in files {
+            for f in frame_files(&dir.join(name)) {
                 let bytes = std::fs::read(dir.join(name).join(&f)).unwrap();
                 let asset = format!("{name}.{f}");
                 put(server, &take, &asset, "image-sequence", Some(id), bytes).await;
@@ -144,13 +149,7 @@ async fn upload_take(server: &TestServer, dir: &Path) -> String {
         let bytes = std::fs::read(dir.join(&plate)).unwrap();
         put(server, &take, &plate, "other", None, bytes).await;
         let kp_dir = dir.join(format!("{name}_keypoints"));
-        let mut files: Vec<_> = std::fs::read_dir(&kp_dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().into_string().unwrap())
-            .collect();
-        files.sort();
-        assert_eq!(files.len(), FRAMES);
-        for f in files {
+        for f in frame_files(&kp_dir) {
             let bytes = std::fs::read(kp_dir.join(&f)).unwrap();
             let asset = format!("{name}_keypoints.{f}");
             put(server, &take, &asset, "keypoints", Some(id), bytes).await;
