@@ -135,6 +135,7 @@ impl HashLane {
         let handle = std::thread::Builder::new()
             .name("upload-hash".into())
             .spawn(move || {
+                lower_priority();
                 let mut hasher = start.resolve();
                 for (mut buf, pad) in rx {
                     if let Some(h) = hasher.as_mut() {
@@ -165,6 +166,26 @@ impl HashLane {
     pub(crate) fn close(self) -> PendingHash {
         drop(self.tx);
         PendingHash(self.handle)
+    }
+}
+
+/// How much less CPU priority (in nice steps) a hash lane's thread takes than the thread that
+/// starts it. The lane is behind the writes, off the acknowledgement's critical path, while
+/// the request path is a chain of short wake-ups (HTTP, token lookup, writer, fsync) that each
+/// waited for a core on a two-core machine with the hash running at equal priority. Measured
+/// with `bench ingest` (alternating runs, 4 rounds of 4 uploads): 1.25-1.46 s per GiB at +0,
+/// 1.03-1.31 s at +10, 1.10-1.27 s at +19. +10 keeps about a tenth of a contended core for
+/// the hash, so a busy machine (pose jobs on every core) still completes a GiB's hash in
+/// seconds rather than the minute +19 could take.
+const HASH_NICE_STEPS: i32 = 10;
+
+/// Lowers the calling thread's CPU priority by [`HASH_NICE_STEPS`] (on Linux a nice value
+/// set with `setpriority(PRIO_PROCESS, 0)` is the calling thread's own). Best effort: where it
+/// fails the hash simply runs at the same priority as before.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    if let Ok(current) = rustix::process::getpriority_process(None) {
+        let _ = rustix::process::setpriority_process(None, (current + HASH_NICE_STEPS).min(19));
     }
 }
 
@@ -199,6 +220,9 @@ pub(crate) struct Job {
     pad: usize,
     error: Option<BlobError>,
     space: SpaceWatch,
+    /// For uploads whose sink was asked to [`Sink::sync_on_close`]: the writer task's
+    /// [`Job::sync`] and the file length after it, done as its queue closed.
+    pub(crate) closed: Option<Result<u64>>,
 }
 
 impl Job {
@@ -330,6 +354,15 @@ impl Job {
             .map_err(|e| io_err("fsync", &self.path, e))
     }
 
+    /// The file's current length.
+    pub(crate) fn file_len(&self) -> Result<u64> {
+        Ok(self
+            .file
+            .metadata()
+            .map_err(|e| io_err("stat", &self.path, e))?
+            .len())
+    }
+
     /// Forgets bytes accepted but not yet in the file (before a rollback truncates it).
     pub(crate) fn discard_unwritten(&mut self) {
         if let Some(direct) = &mut self.direct {
@@ -362,7 +395,9 @@ struct Writer {
 }
 
 impl Writer {
-    fn start(mut job: Box<Job>) -> Self {
+    /// Starts the task; once its queue closes without an error and `sync_on_close` is set, it
+    /// also syncs the file, so a commit needs no second blocking task.
+    fn start(mut job: Box<Job>, sync_on_close: Arc<AtomicBool>) -> Self {
         let (tx, mut rx) = tokio::sync::mpsc::channel::<(Vec<u8>, usize)>(QUEUE_BUFFERS);
         let (spare_tx, spare) = std::sync::mpsc::sync_channel(QUEUE_BUFFERS);
         let failed = Arc::new(AtomicBool::new(false));
@@ -377,6 +412,9 @@ impl Writer {
                     break;
                 }
                 let _ = spare_tx.try_send(std::mem::take(&mut job.buf));
+            }
+            if job.error.is_none() && sync_on_close.load(Ordering::Acquire) {
+                job.closed = Some(job.sync().and_then(|()| job.file_len()));
             }
             job
         });
@@ -406,6 +444,8 @@ pub(crate) struct Sink {
     poisoned: bool,
     /// Write through a [`Writer`] task (uploads), started at the first dispatch.
     queued: bool,
+    /// Shared with the writer task: sync when the queue closes ([`Sink::sync_on_close`]).
+    sync_on_close: Arc<AtomicBool>,
 }
 
 impl Sink {
@@ -428,6 +468,7 @@ impl Sink {
             pad: 0,
             error: None,
             space,
+            closed: None,
         };
         Self {
             state: State::Idle(Box::new(job)),
@@ -438,6 +479,7 @@ impl Sink {
             accepted: start,
             poisoned: false,
             queued: false,
+            sync_on_close: Arc::new(AtomicBool::new(false)),
         }
     }
 
@@ -485,6 +527,13 @@ impl Sink {
         };
         buf.resize(self.pending_pad, 0);
         buf
+    }
+
+    /// Asks a writer task to [`Job::sync`] as soon as everything queued is written (the result
+    /// lands in [`Job::closed`]); without a writer task, or after a write error, nothing is
+    /// synced and the caller syncs as before.
+    pub(crate) fn sync_on_close(&self) {
+        self.sync_on_close.store(true, Ordering::Release);
     }
 
     /// Start offset plus every byte accepted by `write` (some may still be buffered).
@@ -555,7 +604,7 @@ impl Sink {
             let State::Idle(job) = std::mem::replace(&mut self.state, State::Lost) else {
                 unreachable!("matched above");
             };
-            self.state = State::Queued(Writer::start(job));
+            self.state = State::Queued(Writer::start(job, Arc::clone(&self.sync_on_close)));
         }
         let State::Queued(writer) = &mut self.state else {
             return Err(BlobError::Poisoned);
@@ -651,5 +700,25 @@ impl Sink {
             State::Idle(job) => Ok(job),
             _ => Err(BlobError::Poisoned),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn hash_threads_run_at_lower_priority_than_their_starter() {
+        let (before, after) = std::thread::spawn(|| {
+            let before = rustix::process::getpriority_process(None).unwrap();
+            lower_priority();
+            (before, rustix::process::getpriority_process(None).unwrap())
+        })
+        .join()
+        .unwrap();
+        assert_eq!(after, (before + HASH_NICE_STEPS).min(19));
+        // Only that thread changed: this one keeps its priority.
+        assert_eq!(rustix::process::getpriority_process(None).unwrap(), before);
     }
 }

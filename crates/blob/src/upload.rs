@@ -434,22 +434,32 @@ impl UploadFile {
 
     async fn keep(self) -> Result<(u64, Option<BlobError>)> {
         let Self { area, id, sink, .. } = self;
+        // The writer task syncs as its queue closes, so the usual commit costs no second
+        // blocking task; after a write error (or with no writer) the sync happens here.
+        sink.sync_on_close();
         let (mut job, write_err) = sink.into_job().await?;
-        blocking(move || {
-            job.sync()?;
-            let len = file_len(&job.file, &job.path)?;
-            // The hash may still be catching up; the next append or finalize waits for it.
-            match job.lane.take() {
-                Some(lane) if job.written == len => {
-                    area.put_hash_state(&id, len, HashState::Pending(lane.close()))
-                }
-                _ => area.drop_state(&id),
+        let len = match job.closed.take() {
+            Some(synced) => synced?,
+            None => {
+                let (synced, back) = blocking(move || {
+                    let len = job.sync().and_then(|()| job.file_len());
+                    Ok((len, job))
+                })
+                .await?;
+                job = back;
+                synced?
             }
-            // The lock is released here, after the state is in place for the next append.
-            drop(job);
-            Ok((len, write_err))
-        })
-        .await
+        };
+        // The hash may still be catching up; the next append or finalize waits for it.
+        match job.lane.take() {
+            Some(lane) if job.written == len => {
+                area.put_hash_state(&id, len, HashState::Pending(lane.close()))
+            }
+            _ => area.drop_state(&id),
+        }
+        // The lock is released here, after the state is in place for the next append.
+        drop(job);
+        Ok((len, write_err))
     }
 
     /// Discards everything this append wrote (e.g. its chunk checksum failed): truncates back
