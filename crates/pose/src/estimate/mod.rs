@@ -52,6 +52,11 @@ pub struct TrackerOptions {
     /// Leave the worst view out of the silhouette term (with four or more views): robust to a
     /// prop hiding the performer from one camera.
     pub trim_worst_view: bool,
+    /// The adaptive search's facing hypotheses, degrees about the vertical from the predicted
+    /// facing: the root and torso are annealed from each and the lowest cost goes on to the
+    /// limbs. A turn of 15° a frame outruns one search from the prediction (its yaw step is 8°,
+    /// shrinking per layer), and the tracker then locks onto a wrong facing for good.
+    pub yaw_hypotheses: Vec<f64>,
 }
 
 impl Default for TrackerOptions {
@@ -67,6 +72,7 @@ impl Default for TrackerOptions {
             alpha: 0.5,
             lost_silhouette: 0.30,
             trim_worst_view: true,
+            yaw_hypotheses: vec![0.0, 10.0, -10.0],
         }
     }
 }
@@ -117,6 +123,8 @@ pub struct Tracker {
     rng: SplitMix64,
     /// Parameters of the last two frames (most recent last).
     history: Vec<Vec<f64>>,
+    /// Index of the root's facing (`root.rz`) in the search space.
+    yaw: Option<usize>,
 }
 
 impl Tracker {
@@ -132,8 +140,10 @@ impl Tracker {
         } else {
             None
         };
+        let space = Space::new(&body);
         Ok(Tracker {
-            space: Space::new(&body),
+            yaw: space.dofs().iter().position(|d| d.name == "root.rz"),
+            space,
             views: cameras.into_iter().map(View::new).collect(),
             rng: SplitMix64::new(options.seed ^ 0x0E57_1A7E),
             body,
@@ -333,8 +343,27 @@ impl Tracker {
                 min_improvement: Some(0.005),
                 kld: Some(kld),
             };
-            let r = anneal(space, cost, &x, &dims, &sigma, &floor, &shape, rng, &key);
-            *evaluations += r.evaluations;
+            // Facing hypotheses for the root and torso at tracking scale (the wide first search
+            // of an initialisation tries its own facings).
+            let offsets: &[f64] = if part == Part::Torso && scale <= 1.0 {
+                &self.options.yaw_hypotheses
+            } else {
+                &[]
+            };
+            let mut best: Option<apf::Annealed> = None;
+            for &off in offsets.iter().chain(offsets.is_empty().then_some(&0.0)) {
+                let mut from = x.clone();
+                if let Some(yaw) = self.yaw {
+                    from[yaw] += off;
+                }
+                space.clamp(&mut from);
+                let r = anneal(space, cost, &from, &dims, &sigma, &floor, &shape, rng, &key);
+                *evaluations += r.evaluations;
+                if best.as_ref().is_none_or(|b| r.best_cost < b.best_cost) {
+                    best = Some(r);
+                }
+            }
+            let r = best.expect("one hypothesis at least");
             x = r.best;
             c = r.best_cost;
         }

@@ -250,3 +250,39 @@ fn a_restored_tracker_continues_bit_for_bit() {
     assert!(second.restore(bad).is_err());
     assert_eq!(second.state(), before);
 }
+
+/// While tracking, the root and torso are searched once per facing hypothesis (their benefit on
+/// fast turns is measured on rendered takes, see the README); an empty list is one search from
+/// the prediction.
+#[test]
+fn each_facing_hypothesis_gets_its_own_torso_search() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(3, 96, 72);
+    let motion = phrase_motion(
+        &[Phrase::Turn],
+        &Variation::default(),
+        body.proportions(),
+        30.0,
+        None,
+    );
+    let obs: Vec<Vec<ViewObservation>> = (0..3)
+        .map(|f| observe(&body, &cams, motion.channels(f).unwrap()))
+        .collect();
+    let tracked_evaluations = |yaw_hypotheses: Vec<f64>| {
+        let options = TrackerOptions {
+            yaw_hypotheses,
+            ..TrackerOptions::default()
+        };
+        let mut tracker = Tracker::new(body.clone(), cams.clone(), options).unwrap();
+        let first = tracker.track(&obs[0], None);
+        assert!(first.initialised);
+        obs[1..]
+            .iter()
+            .map(|o| tracker.track(o, None).evaluations)
+            .sum::<usize>()
+    };
+    let one = tracked_evaluations(Vec::new());
+    let three = tracked_evaluations(vec![0.0, 10.0, -10.0]);
+    let five = tracked_evaluations(vec![0.0, 10.0, -10.0, 20.0, -20.0]);
+    assert!(one < three && three < five, "{one} < {three} < {five}");
+}
