@@ -268,7 +268,13 @@ impl PointGrid {
                 let c = y as usize * self.cols + x as usize;
                 for p in &self.points[self.start[c] as usize..self.start[c + 1] as usize] {
                     let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
-                    best = best.min(dx * dx + dy * dy);
+                    let d = dx * dx + dy * dy;
+                    // A plain comparison, not `f64::min`: the points and the query are finite, so
+                    // the NaN handling `min` compiles to is wasted in this, the edge term's
+                    // innermost loop (same results).
+                    if d < best {
+                        best = d;
+                    }
                 }
             }
         }
