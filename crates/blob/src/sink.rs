@@ -63,6 +63,11 @@ pub(crate) fn available_space(path: &Path) -> Result<u64> {
     Ok(st.f_bavail.saturating_mul(st.f_frsize))
 }
 
+/// The length of `file` (open at `path`, named in the error).
+pub(crate) fn file_len(file: &File, path: &Path) -> Result<u64> {
+    Ok(file.metadata().map_err(|e| io_err("stat", path, e))?.len())
+}
+
 /// Fails with `InsufficientStorage` unless `min_free + incoming` bytes are available.
 pub(crate) fn ensure_space(path: &Path, min_free: u64, incoming: u64) -> Result<()> {
     let required = min_free.saturating_add(incoming);
@@ -354,13 +359,10 @@ impl Job {
             .map_err(|e| io_err("fsync", &self.path, e))
     }
 
-    /// The file's current length.
-    pub(crate) fn file_len(&self) -> Result<u64> {
-        Ok(self
-            .file
-            .metadata()
-            .map_err(|e| io_err("stat", &self.path, e))?
-            .len())
+    /// [`Job::sync`], then the file's length: the durable offset a commit reports.
+    pub(crate) fn sync_and_len(&mut self) -> Result<u64> {
+        self.sync()?;
+        file_len(&self.file, &self.path)
     }
 
     /// Forgets bytes accepted but not yet in the file (before a rollback truncates it).
@@ -414,7 +416,7 @@ impl Writer {
                 let _ = spare_tx.try_send(std::mem::take(&mut job.buf));
             }
             if job.error.is_none() && sync_on_close.load(Ordering::Acquire) {
-                job.closed = Some(job.sync().and_then(|()| job.file_len()));
+                job.closed = Some(job.sync_and_len());
             }
             job
         });

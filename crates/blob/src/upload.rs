@@ -18,7 +18,7 @@ use uuid::Uuid;
 use crate::direct::DirectAppender;
 use crate::error::{BlobError, Result, io_err};
 use crate::local::{HashState, LocalStore, blocking, sync_dir};
-use crate::sink::{HashLane, Sink, ensure_space};
+use crate::sink::{HashLane, Sink, ensure_space, file_len};
 use crate::{BlobInfo, Sha256Digest};
 
 /// An upload's id: a UUID, printed hyphenated and lowercase; the only input that names an
@@ -84,10 +84,6 @@ fn open_locked(path: &PathBuf, id: &UploadId, write: bool) -> Result<File> {
         Err(fs::TryLockError::WouldBlock) => Err(BlobError::Busy(*id)),
         Err(fs::TryLockError::Error(e)) => Err(io_err("lock", path, e)),
     }
-}
-
-fn file_len(file: &File, path: &PathBuf) -> Result<u64> {
-    Ok(file.metadata().map_err(|e| io_err("stat", path, e))?.len())
 }
 
 impl UploadArea {
@@ -441,11 +437,7 @@ impl UploadFile {
         let len = match job.closed.take() {
             Some(synced) => synced?,
             None => {
-                let (synced, back) = blocking(move || {
-                    let len = job.sync().and_then(|()| job.file_len());
-                    Ok((len, job))
-                })
-                .await?;
+                let (synced, back) = blocking(move || Ok((job.sync_and_len(), job))).await?;
                 job = back;
                 synced?
             }

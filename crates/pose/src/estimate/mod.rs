@@ -345,13 +345,14 @@ impl Tracker {
             };
             // Facing hypotheses for the root and torso at tracking scale (the wide first search
             // of an initialisation tries its own facings).
-            let offsets: &[f64] = if part == Part::Torso && scale <= 1.0 {
-                &self.options.yaw_hypotheses
+            let hypotheses = &self.options.yaw_hypotheses;
+            let offsets: &[f64] = if part == Part::Torso && scale <= 1.0 && !hypotheses.is_empty() {
+                hypotheses
             } else {
-                &[]
+                &[0.0]
             };
             let mut best: Option<apf::Annealed> = None;
-            for &off in offsets.iter().chain(offsets.is_empty().then_some(&0.0)) {
+            for &off in offsets {
                 let mut from = x.clone();
                 if let Some(yaw) = self.yaw {
                     from[yaw] += off;
@@ -394,7 +395,7 @@ impl Tracker {
         if let Some(i) = idx("right_shoulder.y") {
             base[i] = -80.0;
         }
-        let yaw = idx("root.rz").unwrap_or(3);
+        let yaw = self.yaw.unwrap_or(3);
         let mut best: (Vec<f64>, f64) = (base.clone(), f64::INFINITY);
         for k in 0..8 {
             let mut x = base.clone();
