@@ -555,6 +555,39 @@ struct Observer<'t> {
 }
 
 impl Observer<'_> {
+    /// Frame `f` of camera `c` (through its reader `r`), with its background.
+    fn with_frame<T>(
+        &self,
+        f: usize,
+        c: &TakeCamera,
+        r: &Mutex<Reader>,
+        then: impl FnOnce(&vision::raster::RgbImage, &vision::observe::Background) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
+        let fps = self.take.fps;
+        let index = ((f as f64 / fps + c.offset_s) * fps).round().max(0.0) as usize;
+        let mut r = r.lock().expect("a reader is used by one thread at a time");
+        r.frame(index)
+            .with_context(|| format!("camera `{}` frame {index}", c.name))?;
+        let img = r.last.as_ref().context("no frame read")?;
+        then(img, &r.background).with_context(|| format!("camera `{}` frame {index}", c.name))
+    }
+
+    /// Frame `f`'s foreground per view at the cameras' full resolution (for measuring the
+    /// performer, where a working pixel is too coarse).
+    fn full_silhouettes(&self, f: usize) -> anyhow::Result<Vec<vision::raster::Mask>> {
+        self.take
+            .cameras
+            .par_iter()
+            .zip(&self.readers)
+            .map(|(c, r)| {
+                self.with_frame(f, c, r, |img, background| {
+                    vision::observe::foreground(img, background, &self.observe_opts.foreground)
+                        .map_err(|e| anyhow::anyhow!("{e}"))
+                })
+            })
+            .collect()
+    }
+
     /// One frame's observations: silhouettes, edges, keypoints per view.
     fn observe(
         &self,
@@ -571,12 +604,10 @@ impl Observer<'_> {
                 let index = ((f as f64 / take.fps + c.offset_s) * take.fps)
                     .round()
                     .max(0.0) as usize;
-                let mut r = r.lock().expect("a reader is used by one thread at a time");
-                r.frame(index)
-                    .with_context(|| format!("camera `{}` frame {index}", c.name))?;
-                let img = r.last.as_ref().context("no frame read")?;
-                let o = vision::observe::observe(img, &r.background, &self.observe_opts)
-                    .map_err(|e| anyhow::anyhow!("camera `{}` frame {index}: {e}", c.name))?;
+                let o = self.with_frame(f, c, r, |img, background| {
+                    vision::observe::observe(img, background, &self.observe_opts)
+                        .map_err(|e| anyhow::anyhow!("{e}"))
+                })?;
                 let kp = c.keypoints.as_ref().and_then(|k| {
                     let centre_px = centre
                         .and_then(|p| c.camera.project(&p))
@@ -708,9 +739,11 @@ impl<'t> Estimation<'t> {
             (None, Some(h)) => (h, false),
             (None, None) => {
                 let mut tops = Vec::new();
+                let full: Vec<vision::Camera> =
+                    take.cameras.iter().map(|c| c.camera.clone()).collect();
                 for f in (0..frames).step_by((frames / 10).max(1)).take(10) {
-                    let (obs, _) = observer.observe(f, None)?;
-                    if let Some(h) = pose::estimate::silhouette_height(&observer.working, &obs) {
+                    let masks = observer.full_silhouettes(f)?;
+                    if let Some(h) = pose::estimate::silhouette_height(&full, &masks) {
                         tops.push(h);
                     }
                 }

@@ -426,27 +426,52 @@ fn terms_of(space: &Space, cost: &FrameCost<'_>, x: &[f64]) -> Terms {
     cost.terms(&mut s)
 }
 
+/// A silhouette as the row-major indices of its pixels: a view's working-resolution observation,
+/// or a full-resolution foreground mask (where the height is measured, four times finer).
+pub trait SilhouettePixels {
+    /// Indices (`y · width + x`) of the pixels inside, in increasing order.
+    fn inside_indices(&self) -> impl Iterator<Item = usize> + '_;
+}
+
+impl SilhouettePixels for ViewObservation {
+    fn inside_indices(&self) -> impl Iterator<Item = usize> + '_ {
+        self.inside.iter().map(|&(i, _)| i as usize)
+    }
+}
+
+impl SilhouettePixels for vision::raster::Mask {
+    fn inside_indices(&self) -> impl Iterator<Item = usize> + '_ {
+        self.data()
+            .iter()
+            .enumerate()
+            .filter(|&(_, &v)| v != 0)
+            .map(|(i, _)| i)
+    }
+}
+
 /// The point closest to every view's ray through its silhouette's centroid (roughly the body's
-/// centre of volume), or None with fewer than two non-empty silhouettes.
-pub fn silhouette_centre_of<C: std::borrow::Borrow<vision::Camera>>(
+/// centre of volume), or None with fewer than two non-empty silhouettes. Each silhouette is at
+/// its camera's image size.
+pub fn silhouette_centre_of<C: std::borrow::Borrow<vision::Camera>, S: SilhouettePixels>(
     cameras: &[C],
-    obs: &[ViewObservation],
+    silhouettes: &[S],
 ) -> Option<Point3<f64>> {
     let mut a = nalgebra::Matrix3::<f64>::zeros();
     let mut b = Vector3::<f64>::zeros();
     let mut rays = 0;
-    for (cam, o) in cameras.iter().zip(obs) {
+    for (cam, o) in cameras.iter().zip(silhouettes) {
         let cam = cam.borrow();
-        if o.inside.is_empty() {
+        let w = cam.width as usize;
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+        for i in o.inside_indices() {
+            sx += (i % w) as f64;
+            sy += (i / w) as f64;
+            n += 1;
+        }
+        if n == 0 {
             continue;
         }
-        let w = cam.width as usize;
-        let (mut sx, mut sy) = (0.0, 0.0);
-        for &(i, _) in &o.inside {
-            sx += (i as usize % w) as f64;
-            sy += (i as usize / w) as f64;
-        }
-        let n = o.inside.len() as f64;
+        let n = n as f64;
         let (origin, dir) = cam.pixel_ray_world(Point2::new(sx / n, sy / n));
         let d = dir.into_inner();
         let p = nalgebra::Matrix3::identity() - d * d.transpose();
@@ -460,22 +485,26 @@ pub fn silhouette_centre_of<C: std::borrow::Borrow<vision::Camera>>(
     a.try_inverse().map(|inv| Point3::from(inv * b))
 }
 
-/// The performer's height from one frame's silhouettes: in each view, the ray through the top of
-/// the silhouette, where it passes the vertical through the body's centre; the median over views.
-/// Meaningful when the performer stands upright with the arms below the head.
-pub fn silhouette_height(cameras: &[vision::Camera], obs: &[ViewObservation]) -> Option<f64> {
-    let centre = silhouette_centre_of(cameras, obs)?;
+/// The performer's height from one frame's silhouettes (each at its camera's image size): in
+/// each view, the ray through the top of the silhouette, where it passes the vertical through the
+/// body's centre; the median over views. Meaningful when the performer stands upright with the
+/// arms below the head. A pixel's footprint bounds the precision: about 27 mm at 4 m for a
+/// 160×120 image of a 60° lens, a quarter of that at 640×480.
+pub fn silhouette_height<S: SilhouettePixels>(
+    cameras: &[vision::Camera],
+    silhouettes: &[S],
+) -> Option<f64> {
+    let centre = silhouette_centre_of(cameras, silhouettes)?;
     let mut tops: Vec<f64> = cameras
         .iter()
-        .zip(obs)
+        .zip(silhouettes)
         .filter_map(|(cam, o)| {
             let w = cam.width as usize;
-            let top_row = o.inside.iter().map(|&(i, _)| i as usize / w).min()?;
-            let xs: Vec<usize> = o
-                .inside
-                .iter()
-                .map(|&(i, _)| i as usize)
-                .filter(|i| i / w == top_row)
+            // Indices increase row by row: the first row's pixels come first.
+            let mut pixels = o.inside_indices().peekable();
+            let top_row = *pixels.peek()? / w;
+            let xs: Vec<usize> = pixels
+                .take_while(|i| i / w == top_row)
                 .map(|i| i % w)
                 .collect();
             let x = xs.iter().sum::<usize>() as f64 / xs.len() as f64;

@@ -286,3 +286,38 @@ fn each_facing_hypothesis_gets_its_own_torso_search() {
     let five = tracked_evaluations(vec![0.0, 10.0, -10.0, 20.0, -20.0]);
     assert!(one < three && three < five, "{one} < {three} < {five}");
 }
+
+/// The height measured from the mesh's silhouettes at 640×480 (where `orchesis estimate` measures
+/// it) is within a few millimetres of the mesh's top; at the 160×120 working size a pixel spans
+/// about 27 mm at the cameras' distance, and the measurement is only as good as that.
+#[test]
+fn silhouette_height_is_finer_at_full_resolution() {
+    let mut worst = [0.0f64; 2];
+    for height in [1.55, 1.62, 1.7, 1.78, 1.86] {
+        let body = BodyModel::new(&Proportions::from_height(height)).unwrap();
+        let space = Space::new(&body);
+        let mut frame = Vec::new();
+        space.to_frame(&space.rest(), &mut frame);
+        let fk = body.skeleton().forward_kinematics(&frame);
+        let verts = body.skin(&fk);
+        let top = verts.iter().map(|v| v.z).fold(f64::NEG_INFINITY, f64::max);
+        for (k, (w, h)) in [(640, 480), (160, 120)].into_iter().enumerate() {
+            let cams = cameras(4, w, h);
+            let masks: Vec<raster::Mask> = cams
+                .iter()
+                .map(|c| raster::silhouette(c, &verts, body.mesh().faces()).unwrap())
+                .collect();
+            let measured = super::silhouette_height(&cams, &masks).unwrap();
+            worst[k] = worst[k].max((measured - top).abs() * 1000.0);
+        }
+    }
+    eprintln!(
+        "worst height error: {:.1} mm at 640×480, {:.1} mm at 160×120",
+        worst[0], worst[1]
+    );
+    assert!(worst[0] < 4.0, "{:.1} mm at 640×480", worst[0]);
+    assert!(
+        worst[1] > 2.0 * worst[0],
+        "no finer at 640×480: {worst:.1?}"
+    );
+}
