@@ -114,14 +114,17 @@ pub struct ForegroundOptions {
 
 impl Default for ForegroundOptions {
     /// Values for 640×480 studio frames with sensor noise of a few grey levels: a distance of 30
-    /// is five to seven noise σ; shadows that keep 40–95 % of the light with a 10 % colour change;
+    /// is five to seven noise σ; shadows that keep 40–95 % of the light with a 5 % colour change
+    /// (on the synthetic takes, cast shadows change the colour by 0.6–3 % (10th–90th percentile)
+    /// and skin over the wooden floor by 4–9 %: at 10 % the forearms and hands were taken for
+    /// shadows and vanished from the silhouettes);
     /// a 1 px opening, a 2 px closing and blobs of at least 150 px (a hand at 4 m is about 120 px
     /// but is joined to its arm).
     fn default() -> Self {
         ForegroundOptions {
             threshold: 30.0,
             shadow_ratio: [0.4, 0.95],
-            shadow_chroma: 0.1,
+            shadow_chroma: 0.05,
             open_px: 1,
             close_px: 2,
             min_blob_px: 150,

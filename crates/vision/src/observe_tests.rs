@@ -310,6 +310,44 @@ fn foreground_of_a_rendered_scene_matches_the_truth_and_ignores_the_shadow() {
     assert_eq!(specks.get(82, 62), 1);
 }
 
+/// A forearm in shade over the wooden floor (the colour measured on the synthetic takes): darker
+/// than the floor by about a quarter with an 8–9 % colour change, which a cast shadow (under 3 %)
+/// never has. It must stay foreground; with the old 10 % tolerance it was taken for a shadow.
+#[test]
+fn skin_in_shade_over_the_floor_is_foreground_not_shadow() {
+    let mut rng = Rng(7);
+    let plates: Vec<RgbImage> = (0..5).map(|_| noisy_studio(&mut rng, |_, _| 1.0)).collect();
+    let background = Background::median(&plates.iter().collect::<Vec<_>>()).unwrap();
+    let mut frame = noisy_studio(&mut rng, |_, _| 1.0);
+    // A 10 × 60 px strip on one plank, clear of everything else.
+    let strip = |x: u32, y: u32| (150..160).contains(&x) && (360..420).contains(&y);
+    let skin = [92.0, 58.0, 36.0];
+    let data = frame.data_mut();
+    for y in 360..420 {
+        for x in 150..160 {
+            let i = 3 * (y * W + x) as usize;
+            for ch in 0..3 {
+                data[i + ch] = to_byte(skin[ch] + NOISE * rng.normal());
+            }
+        }
+    }
+    let share = |opts: &ForegroundOptions| {
+        let fg = foreground(&frame, &background, opts).unwrap();
+        let set = (0..H)
+            .flat_map(|y| (0..W).map(move |x| (x, y)))
+            .filter(|&(x, y)| strip(x, y) && fg.get(x, y) != 0)
+            .count();
+        set as f64 / 600.0
+    };
+    let kept = share(&ForegroundOptions::default());
+    assert!(kept >= 0.95, "{:.0} % of the strip kept", 100.0 * kept);
+    let loose = share(&ForegroundOptions {
+        shadow_chroma: 0.1,
+        ..ForegroundOptions::default()
+    });
+    assert!(loose <= 0.1, "{:.0} % kept at 10 %", 100.0 * loose);
+}
+
 #[test]
 fn foreground_refuses_mismatched_sizes_naming_both() {
     let frame = RgbImage::new(640, 480);
