@@ -555,6 +555,12 @@ struct Observer<'t> {
 }
 
 impl Observer<'_> {
+    /// Camera `c`'s own frame index for take frame `f` (its clock offset applied).
+    fn frame_index(&self, f: usize, c: &TakeCamera) -> usize {
+        let fps = self.take.fps;
+        ((f as f64 / fps + c.offset_s) * fps).round().max(0.0) as usize
+    }
+
     /// Frame `f` of camera `c` (through its reader `r`), with its background.
     fn with_frame<T>(
         &self,
@@ -563,8 +569,7 @@ impl Observer<'_> {
         r: &Mutex<Reader>,
         then: impl FnOnce(&vision::raster::RgbImage, &vision::observe::Background) -> anyhow::Result<T>,
     ) -> anyhow::Result<T> {
-        let fps = self.take.fps;
-        let index = ((f as f64 / fps + c.offset_s) * fps).round().max(0.0) as usize;
+        let index = self.frame_index(f, c);
         let mut r = r.lock().expect("a reader is used by one thread at a time");
         r.frame(index)
             .with_context(|| format!("camera `{}` frame {index}", c.name))?;
@@ -601,9 +606,7 @@ impl Observer<'_> {
             .zip(&self.readers)
             .zip(&self.working)
             .map(|((c, r), w)| -> anyhow::Result<_> {
-                let index = ((f as f64 / take.fps + c.offset_s) * take.fps)
-                    .round()
-                    .max(0.0) as usize;
+                let index = self.frame_index(f, c);
                 let o = self.with_frame(f, c, r, |img, background| {
                     vision::observe::observe(img, background, &self.observe_opts)
                         .map_err(|e| anyhow::anyhow!("{e}"))
