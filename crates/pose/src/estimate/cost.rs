@@ -31,14 +31,20 @@ pub struct CostWeights {
 }
 
 impl Default for CostWeights {
-    /// Silhouette and edges always, keypoints when a take has them. The topology term is off by
-    /// default: on the synthetic takes it was measured on (see the README), weight 0.1 made MPJPE
-    /// 2 mm worse and weight 0.3 28 mm worse, while its per-frame hull and eigenbasis doubled the
-    /// time per frame; turn it on with `--weights`.
+    /// Silhouette always, keypoints when a take has them. The edge and topology terms are off by
+    /// default, each for what it measured on the synthetic tuning takes (see the README); turn
+    /// either on with `--weights`.
+    /// - Edges at weight 0.5 (the default until 2026-12-23): 55.4 mm MPJPE over port-de-bras,
+    ///   arm-circles and kick × seeds 1–4, against 37.8 mm without them. The costume's stripes
+    ///   are edges inside the silhouette, and the reverse direction pulls the model's contour onto
+    ///   them; keeping only edges within 2.5 working pixels of the outline (tried) gave 37.0 mm on
+    ///   those takes but 58.9 on the held-out ones, against 48.5 without edges.
+    /// - Topology at weight 0.1 made MPJPE 2 mm worse and at 0.3 28 mm worse, while its per-frame
+    ///   hull and eigenbasis doubled the time per frame.
     fn default() -> Self {
         CostWeights {
             silhouette: 1.0,
-            edge: 0.5,
+            edge: 0.0,
             topology: 0.0,
             keypoints: 1.0,
         }

@@ -186,8 +186,13 @@ fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
         30.0,
         None,
     );
+    // The edge term is on here although it is off by default: these perfect observations' edges
+    // are the mesh's own contours (no costume), and with silhouettes alone this tracker, given
+    // every third frame at 160×120, is lost from the first frame on (281 mm); on rendered takes
+    // the default silhouette-only cost is measured in the README.
     let options = TrackerOptions {
         weights: CostWeights {
+            edge: 0.5,
             topology: 0.0,
             ..CostWeights::default()
         },
