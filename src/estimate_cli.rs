@@ -593,7 +593,7 @@ impl Observer<'_> {
             .collect()
     }
 
-    /// One frame's observations: silhouettes, edges, keypoints per view.
+    /// One frame's observations: silhouettes, edges (when the cost reads them), keypoints per view.
     fn observe(
         &self,
         f: usize,
@@ -727,6 +727,8 @@ impl<'t> Estimation<'t> {
         let observe_opts = vision::observe::ObserveOptions {
             width: working[0].width,
             height: working[0].height,
+            // Edges only for a cost that reads them (the Canny pass is a third of an observation).
+            find_edges: settings.tracker.weights.edge > 0.0,
             ..Default::default()
         };
         let observer = Observer {

@@ -230,6 +230,9 @@ pub struct ObserveOptions {
     pub foreground: ForegroundOptions,
     /// Edge detection.
     pub edges: EdgeOptions,
+    /// Whether to look for edges at all: a caller whose cost has no edge term saves the Canny pass
+    /// (a third of the time of an observation); the observation then has no edges.
+    pub find_edges: bool,
     /// Working width, pixels: at most the input width (best a divisor of it).
     pub width: u32,
     /// Working height, pixels: at most the input height (best a divisor of it).
@@ -242,6 +245,7 @@ impl Default for ObserveOptions {
         ObserveOptions {
             foreground: ForegroundOptions::default(),
             edges: EdgeOptions::default(),
+            find_edges: true,
             width: 160,
             height: 120,
         }
@@ -619,8 +623,8 @@ fn downsample_any(mask: &Mask, width: u32, height: u32) -> Mask {
     out
 }
 
-/// The observation of one frame: [`foreground`] and [`edges_near_silhouette`] at the input
-/// resolution, both brought to `opts.width × opts.height`, with their distance fields. An error
+/// The observation of one frame: [`foreground`] and (unless `opts.find_edges` is off)
+/// [`edges_near_silhouette`] at the input resolution, both brought to `opts.width × opts.height`, with their distance fields. An error
 /// when the frame and background sizes differ, the working size is zero or larger than the frame,
 /// or an option is out of range.
 pub fn observe(
@@ -638,7 +642,11 @@ pub fn observe(
         });
     }
     let silhouette = foreground(frame, background, &opts.foreground)?;
-    let edges = edges_near_silhouette(frame, &silhouette, &opts.edges)?;
+    let edges = if opts.find_edges {
+        edges_near_silhouette(frame, &silhouette, &opts.edges)?
+    } else {
+        Mask::new(frame.width(), frame.height())
+    };
     Observation::from_masks(
         downsample_majority(&silhouette, width, height),
         downsample_any(&edges, width, height),

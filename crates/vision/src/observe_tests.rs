@@ -647,6 +647,25 @@ fn observe_speed() {
 }
 
 #[test]
+fn an_observation_without_edges_has_the_same_silhouette_and_no_edges() {
+    let s = scene();
+    let with = observe(&s.frame, &s.background, &ObserveOptions::default()).unwrap();
+    let opts = ObserveOptions {
+        find_edges: false,
+        ..ObserveOptions::default()
+    };
+    let without = observe(&s.frame, &s.background, &opts).unwrap();
+    assert!(with.edges.count() > 100, "{}", with.edges.count());
+    assert_eq!(without.edges.count(), 0);
+    assert!(without.edge_points.is_empty());
+    assert_eq!(without.silhouette, with.silhouette);
+    assert_eq!(
+        without.silhouette_dt.distances(),
+        with.silhouette_dt.distances()
+    );
+}
+
+#[test]
 fn morphology_matches_imageproc() {
     use imageproc::distance_transform::Norm;
     let s = scene();
