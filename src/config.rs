@@ -83,8 +83,8 @@ pub struct EstimateArgs {
     /// Switch cost terms off (repeatable): silhouette, edge, topology, keypoints.
     #[arg(long, value_delimiter = ',')]
     pub without: Vec<String>,
-    /// Weights of the cost terms: silhouette, edge, topology, keypoints (default 1,0.5,0,1; the
-    /// topology term, off by default, costs a visual hull and an eigenbasis per frame).
+    /// Weights of the cost terms: silhouette, edge, topology, keypoints (default 1,0,0,1; the edge
+    /// term adds a Canny pass per view and frame, the topology term a visual hull and an eigenbasis).
     #[arg(long, value_delimiter = ',')]
     pub weights: Option<Vec<f64>>,
     /// Work at full resolution / N (default: about 120 pixels on the short side).
