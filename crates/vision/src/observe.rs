@@ -624,9 +624,9 @@ fn downsample_any(mask: &Mask, width: u32, height: u32) -> Mask {
 }
 
 /// The observation of one frame: [`foreground`] and (unless `opts.find_edges` is off)
-/// [`edges_near_silhouette`] at the input resolution, both brought to `opts.width × opts.height`, with their distance fields. An error
-/// when the frame and background sizes differ, the working size is zero or larger than the frame,
-/// or an option is out of range.
+/// [`edges_near_silhouette`] at the input resolution, both brought to `opts.width × opts.height`,
+/// with their distance fields. An error when the frame and background sizes differ, the working
+/// size is zero or larger than the frame, or an option is out of range.
 pub fn observe(
     frame: &RgbImage,
     background: &Background,
