@@ -643,14 +643,15 @@ pub fn observe(
     }
     let silhouette = foreground(frame, background, &opts.foreground)?;
     let edges = if opts.find_edges {
-        edges_near_silhouette(frame, &silhouette, &opts.edges)?
+        downsample_any(
+            &edges_near_silhouette(frame, &silhouette, &opts.edges)?,
+            width,
+            height,
+        )
     } else {
-        Mask::new(frame.width(), frame.height())
+        Mask::new(width, height)
     };
-    Observation::from_masks(
-        downsample_majority(&silhouette, width, height),
-        downsample_any(&edges, width, height),
-    )
+    Observation::from_masks(downsample_majority(&silhouette, width, height), edges)
 }
 
 #[cfg(test)]
