@@ -41,8 +41,10 @@ pub struct TrackerOptions {
     pub fixed_particles: usize,
     /// The classic filter's layers.
     pub fixed_layers: usize,
-    /// The adaptive filter's first-layer particles per part.
+    /// The adaptive filter's first-layer particles per part (but the head).
     pub part_particles: usize,
+    /// The same for the head: its three small turns barely change a silhouette, so it gets fewer.
+    pub head_particles: usize,
     /// The adaptive filter's most layers per part.
     pub part_layers: usize,
     /// Survival rate α.
@@ -57,6 +59,23 @@ pub struct TrackerOptions {
     /// limbs. A turn of 15° a frame outruns one search from the prediction (its yaw step is 8°,
     /// shrinking per layer), and the tracker then locks onto a wrong facing for good.
     pub yaw_hypotheses: Vec<f64>,
+    /// The adaptive search's leg exchange: after each frame's search, the legs swapped and both
+    /// re-fitted, kept when that costs less (None: off).
+    pub leg_exchange: Option<LegExchange>,
+}
+
+/// How the adaptive search tries the legs the other way round. While the feet pass each other,
+/// the silhouettes of a ring of cameras cannot tell which leg is which; a tracker that took the
+/// wrong one then stays wrong, since each leg is searched with the other held. On the tuning takes
+/// (4 cameras, tracker seeds 1–4) this took the kick from 69.7 mm to 35.3 mm MPJPE.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LegExchange {
+    /// First-layer particles of each leg's re-fit.
+    pub particles: usize,
+    /// Most layers of each leg's re-fit.
+    pub layers: usize,
+    /// Not tried when no leg parameter would change by this much (degrees): legs side by side.
+    pub min_difference_deg: f64,
 }
 
 impl Default for TrackerOptions {
@@ -67,12 +86,18 @@ impl Default for TrackerOptions {
             weights: CostWeights::default(),
             fixed_particles: 500,
             fixed_layers: 10,
-            part_particles: 40,
+            part_particles: 32,
+            head_particles: 16,
             part_layers: 6,
             alpha: 0.5,
             lost_silhouette: 0.30,
             trim_worst_view: true,
             yaw_hypotheses: vec![0.0, 10.0, -10.0],
+            leg_exchange: Some(LegExchange {
+                particles: 20,
+                layers: 4,
+                min_difference_deg: 15.0,
+            }),
         }
     }
 }
@@ -312,37 +337,7 @@ impl Tracker {
         }
         let mut x = start.to_vec();
         let mut c = f64::INFINITY;
-        let sk = self.body.skeleton();
         for part in Part::ALL {
-            let dims = space.of_part(part);
-            let sigma = sigma_of(&dims, scale);
-            let floor = sigma_of(&dims, 0.02);
-            let end = part.end_joint();
-            let kld = Kld {
-                epsilon: 0.05,
-                z: 2.33,
-                n_min: self.options.part_particles / 2,
-                n_max: self.options.part_particles * 3,
-                bin_m: 0.05,
-            };
-            let key = |p: &[f64]| {
-                let mut s = Scratch::default();
-                space.to_frame(p, &mut s.frame);
-                sk.forward_kinematics_into(&s.frame, &mut s.fk);
-                let e = s.fk[end].translation.vector;
-                let r = s.fk[J::HIPS].translation.vector;
-                [e.x, e.y, e.z, r.x, r.y, r.z]
-                    .iter()
-                    .map(|v| (v / kld.bin_m).floor() as i64)
-                    .collect()
-            };
-            let shape = Anneal {
-                particles: self.options.part_particles,
-                layers: self.options.part_layers,
-                alpha: self.options.alpha,
-                min_improvement: Some(0.005),
-                kld: Some(kld),
-            };
             // Facing hypotheses for the root and torso at tracking scale (the wide first search
             // of an initialisation tries its own facings).
             let hypotheses = &self.options.yaw_hypotheses;
@@ -351,6 +346,11 @@ impl Tracker {
             } else {
                 &[0.0]
             };
+            let particles = if part == Part::Head {
+                self.options.head_particles
+            } else {
+                self.options.part_particles
+            };
             let mut best: Option<apf::Annealed> = None;
             for &off in offsets {
                 let mut from = x.clone();
@@ -358,7 +358,15 @@ impl Tracker {
                     from[yaw] += off;
                 }
                 space.clamp(&mut from);
-                let r = anneal(space, cost, &from, &dims, &sigma, &floor, &shape, rng, &key);
+                let r = self.anneal_part(
+                    cost,
+                    &from,
+                    part,
+                    scale,
+                    particles,
+                    self.options.part_layers,
+                    rng,
+                );
                 *evaluations += r.evaluations;
                 if best.as_ref().is_none_or(|b| r.best_cost < b.best_cost) {
                     best = Some(r);
@@ -368,7 +376,91 @@ impl Tracker {
             x = r.best;
             c = r.best_cost;
         }
+        if let Some(exchange) = self.options.leg_exchange.filter(|_| scale <= 1.0) {
+            // The legs exchanged and both re-fitted: a search from the estimate cannot get there
+            // (each leg is searched with the other fixed), and once the feet have passed each
+            // other with the wrong leg forward, the silhouettes keep it wrong.
+            let swapped = space.exchange_legs(&x);
+            let gap = space
+                .of_part(Part::LeftLeg)
+                .into_iter()
+                .chain(space.of_part(Part::RightLeg))
+                .map(|d| (swapped[d] - x[d]).abs())
+                .fold(0.0, f64::max);
+            if gap >= exchange.min_difference_deg {
+                let mut y = swapped;
+                let mut cy = f64::INFINITY;
+                for part in [Part::LeftLeg, Part::RightLeg] {
+                    let r = self.anneal_part(
+                        cost,
+                        &y,
+                        part,
+                        scale,
+                        exchange.particles,
+                        exchange.layers,
+                        rng,
+                    );
+                    *evaluations += r.evaluations;
+                    y = r.best;
+                    cy = r.best_cost;
+                }
+                if cy < c {
+                    (x, c) = (y, cy);
+                }
+            }
+        }
         (x, c)
+    }
+
+    /// One adaptive annealing run over the parameters of `part` from `from`: `particles` in the
+    /// first layer, KLD-sampled from half to three times that after, at most `layers` layers,
+    /// stopping early once a layer improves the cost by less than half a percent.
+    #[allow(clippy::too_many_arguments)]
+    fn anneal_part(
+        &self,
+        cost: &FrameCost<'_>,
+        from: &[f64],
+        part: Part,
+        scale: f64,
+        particles: usize,
+        layers: usize,
+        rng: &mut SplitMix64,
+    ) -> apf::Annealed {
+        let space = &self.space;
+        let sk = self.body.skeleton();
+        let dims = space.of_part(part);
+        let sigma: Vec<f64> = dims
+            .iter()
+            .map(|&d| space.dofs()[d].sigma * scale)
+            .collect();
+        let floor: Vec<f64> = dims.iter().map(|&d| space.dofs()[d].sigma * 0.02).collect();
+        let end = part.end_joint();
+        let kld = Kld {
+            epsilon: 0.05,
+            z: 2.33,
+            n_min: particles / 2,
+            n_max: particles * 3,
+            bin_m: 0.05,
+        };
+        let key = |p: &[f64]| {
+            let mut s = Scratch::default();
+            space.to_frame(p, &mut s.frame);
+            sk.forward_kinematics_into(&s.frame, &mut s.fk);
+            let e = s.fk[end].translation.vector;
+            let r = s.fk[J::HIPS].translation.vector;
+            [e.x, e.y, e.z, r.x, r.y, r.z]
+                .iter()
+                .map(|v| (v / kld.bin_m).floor() as i64)
+                .collect()
+        };
+        let shape = Anneal {
+            particles,
+            layers,
+            alpha: self.options.alpha,
+            min_improvement: Some(0.005),
+            kld: Some(kld),
+        };
+        anneal(space, cost, from, &dims, &sigma, &floor, &shape, rng, &key)
     }
 
     /// Finds the body from the observations alone: its position from the silhouettes' centroid

@@ -252,6 +252,31 @@ impl Space {
     pub fn rest(&self) -> Vec<f64> {
         vec![0.0; self.dofs.len()]
     }
+
+    /// `x` with the legs exchanged: the left leg takes the right leg's pose mirrored in the
+    /// pelvis's sagittal plane and the other way round; torso, arms and head stay. The skeleton's
+    /// sides differ by the sign of the lateral axis x, so mirroring keeps a rotation about x (a
+    /// hip's or knee's flexion) and negates one about y or z. Clamped into the limits.
+    pub fn exchange_legs(&self, x: &[f64]) -> Vec<f64> {
+        let mut y = x.to_vec();
+        let left = self.of_part(Part::LeftLeg);
+        let right = self.of_part(Part::RightLeg);
+        for (&l, &r) in left.iter().zip(&right) {
+            debug_assert_eq!(
+                self.dofs[l].name.trim_start_matches("left_"),
+                self.dofs[r].name.trim_start_matches("right_")
+            );
+            let sign = if self.dofs[l].name.ends_with(".x") {
+                1.0
+            } else {
+                -1.0
+            };
+            y[l] = sign * x[r];
+            y[r] = sign * x[l];
+        }
+        self.clamp(&mut y);
+        y
+    }
 }
 
 #[cfg(test)]
@@ -285,5 +310,63 @@ mod tests {
         y[knee] = -90.0;
         space.clamp(&mut y);
         assert!(y[knee] >= -5.0);
+    }
+
+    #[test]
+    fn exchanging_the_legs_mirrors_each_onto_the_other_side() {
+        let body = BodyModel::new(&Proportions::default()).unwrap();
+        let space = Space::new(&body);
+        let at = |name: &str| space.dofs().iter().position(|d| d.name == name).unwrap();
+        let mut x = space.rest();
+        // A turned, tilted pelvis; a kick forward and out with the left leg, the right knee bent.
+        x[at("root.rz")] = 40.0;
+        x[at("root.rx")] = 5.0;
+        for (name, v) in [
+            ("left_hip.x", -35.0),
+            ("left_hip.y", 10.0),
+            ("left_hip.z", -12.0),
+            ("left_knee.x", 20.0),
+            ("left_ankle.x", 10.0),
+            ("right_hip.x", -10.0),
+            ("right_hip.y", -4.0),
+            ("right_hip.z", 6.0),
+            ("right_knee.x", 45.0),
+            ("right_ankle.x", -5.0),
+            ("left_shoulder.x", 30.0),
+        ] {
+            x[at(name)] = v;
+        }
+        let mut within = x.clone();
+        space.clamp(&mut within);
+        assert_eq!(within, x, "the test pose is within the limits");
+        // Joint positions in the pelvis's frame.
+        let local = |x: &[f64]| {
+            let mut frame = Vec::new();
+            space.to_frame(x, &mut frame);
+            let fk = body.skeleton().forward_kinematics(&frame);
+            let pelvis = fk[J::HIPS].inverse();
+            fk.iter()
+                .map(|t| pelvis.transform_point(&t.translation.vector.into()).coords)
+                .collect::<Vec<_>>()
+        };
+        let y = space.exchange_legs(&x);
+        let (before, after) = (local(&x), local(&y));
+        let mirrored = |v: &nalgebra::Vector3<f64>| nalgebra::Vector3::new(-v.x, v.y, v.z);
+        for (l, r) in [
+            (J::LEFT_LEG, J::RIGHT_LEG),
+            (J::LEFT_FOOT, J::RIGHT_FOOT),
+            (J::LEFT_TOE_END, J::RIGHT_TOE_END),
+        ] {
+            assert!((after[l] - mirrored(&before[r])).norm() < 1e-9, "joint {l}");
+            assert!((after[r] - mirrored(&before[l])).norm() < 1e-9, "joint {r}");
+        }
+        // Everything above the legs stays where it was; twice is the identity.
+        for j in [J::HIPS, J::LEFT_HAND, J::RIGHT_HAND, J::HEAD] {
+            assert!((after[j] - before[j]).norm() < 1e-12, "joint {j}");
+        }
+        let back = space.exchange_legs(&y);
+        for (a, b) in x.iter().zip(&back) {
+            assert!((a - b).abs() < 1e-12);
+        }
     }
 }

@@ -292,6 +292,60 @@ fn each_facing_hypothesis_gets_its_own_torso_search() {
     assert!(one < three && three < five, "{one} < {three} < {five}");
 }
 
+/// A tracker that has the legs the wrong way round (the kicking leg taken for the standing one)
+/// gets them back with the leg exchange, and keeps them wrong without it: each leg's own search
+/// starts with the other leg in its place.
+#[test]
+fn the_leg_exchange_puts_swapped_legs_back() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let space = Space::new(&body);
+    let motion = phrase_motion(
+        &[Phrase::Kick],
+        &Variation::default(),
+        body.proportions(),
+        30.0,
+        None,
+    );
+    // Frame 35: the kick on its way up, the legs far apart; the tracker comes to it with the
+    // two frames before it estimated the wrong way round.
+    let params = |f: usize| space.from_frame(motion.channels(f).unwrap());
+    let f = 35;
+    let (x, swapped) = (params(f), space.exchange_legs(&params(f)));
+    let gap = x
+        .iter()
+        .zip(&swapped)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(gap > 40.0, "the kick parts the legs: {gap:.0}°");
+    let truth = motion.channels(f).unwrap().to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let history = vec![
+        space.exchange_legs(&params(f - 2)),
+        space.exchange_legs(&params(f - 1)),
+    ];
+    let error_with = |exchange: bool| {
+        let defaults = TrackerOptions::default();
+        let options = TrackerOptions {
+            leg_exchange: defaults.leg_exchange.filter(|_| exchange),
+            ..defaults
+        };
+        let mut tracker = Tracker::new(body.clone(), cams.clone(), options).unwrap();
+        let mut state = tracker.state();
+        state.history = history.clone();
+        tracker.restore(state).unwrap();
+        let est = tracker.track(&obs, None);
+        assert!(!est.initialised);
+        mpjpe_mm(&body, &est.channels, &truth)
+    };
+    let (with, without) = (error_with(true), error_with(false));
+    eprintln!("MPJPE from swapped legs: {with:.1} mm with the exchange, {without:.1} without");
+    assert!(
+        with < 15.0 && without > 100.0,
+        "{with:.1} vs {without:.1} mm"
+    );
+}
+
 /// The height measured from the mesh's silhouettes at 640×480 (where `orchesis estimate` measures
 /// it) is within a few millimetres of the mesh's top; at the 160×120 working size a pixel spans
 /// about 27 mm at the cameras' distance, and the measurement is only as good as that.
