@@ -35,10 +35,16 @@ async function frames() {
 
 /** Waits until every view shows the frame the clock asks for (frames load asynchronously). */
 async function settled() {
-  await page.waitForFunction(() => {
-    const els = [...document.querySelectorAll('.views .view, .scene3d, .staff')];
-    return els.length >= 3 && els.every((e) => e.dataset.frame === e.dataset.wanted);
-  }, null, { timeout: 15000 });
+  try {
+    await page.waitForFunction((sel) => {
+      const els = [...document.querySelectorAll(sel)];
+      return els.length >= 3 && els.every((e) => e.dataset.frame === e.dataset.wanted);
+    }, '.views .view, .scene3d, .staff', { timeout: 15000 });
+  } catch (e) {
+    // Say which view did not settle, and on what.
+    const state = await page.$$eval('.views .view, .scene3d, .staff', (els) => els.map((el) => ({ class: el.className, ...el.dataset })));
+    throw new Error(`the views did not settle in 15 s: ${JSON.stringify(state)} (${e.message})`);
+  }
   return frames();
 }
 

@@ -144,6 +144,12 @@ export class VideoView {
       this.video.requestVideoFrameCallback(onFrame);
     };
     if (this.video.requestVideoFrameCallback) this.video.requestVideoFrameCallback(onFrame);
+    // A seek that lands on the frame already presented need not present a new one, so no frame
+    // callback follows it; once a paused seek is done, the frame shown is the one at currentTime.
+    this.video.addEventListener('seeked', () => {
+      if (this.disposed || !this.video.paused) return;
+      this.el.dataset.frame = String(Math.floor(this.video.currentTime * this.clock.fps + 1e-3));
+    });
     this.sync();
   }
 
