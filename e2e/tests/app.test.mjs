@@ -42,7 +42,11 @@ async function settled() {
     }, '.views .view, .scene3d, .staff', { timeout: 15000 });
   } catch (e) {
     // Say which view did not settle, and on what.
-    const state = await page.$$eval('.views .view, .scene3d, .staff', (els) => els.map((el) => ({ class: el.className, ...el.dataset })));
+    const state = await page.$$eval('.views .view, .scene3d, .staff', (els) => els.map((el) => {
+      const v = el.querySelector('video');
+      const media = v && { currentTime: v.currentTime, paused: v.paused, seeking: v.seeking, readyState: v.readyState };
+      return { class: el.className, ...el.dataset, ...(media ? { media } : {}) };
+    }));
     throw new Error(`the views did not settle in 15 s: ${JSON.stringify(state)} (${e.message})`);
   }
   return frames();

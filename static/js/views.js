@@ -140,14 +140,18 @@ export class VideoView {
     });
     const onFrame = (_now, meta) => {
       if (this.disposed) return;
-      this.el.dataset.frame = String(Math.floor(meta.mediaTime * this.clock.fps + 1e-3));
+      // While paused, the last finished seek says which frame is shown (below): after quick steps,
+      // a callback can still arrive for a frame composited before that seek finished.
+      if (!this.video.paused || this.el.dataset.frame === '-1') {
+        this.el.dataset.frame = String(Math.floor(meta.mediaTime * this.clock.fps + 1e-3));
+      }
       this.video.requestVideoFrameCallback(onFrame);
     };
     if (this.video.requestVideoFrameCallback) this.video.requestVideoFrameCallback(onFrame);
-    // A seek that lands on the frame already presented need not present a new one, so no frame
-    // callback follows it; once a paused seek is done, the frame shown is the one at currentTime.
+    // Once a paused seek is done, the frame shown is the one at currentTime (and a seek that lands
+    // on the frame already presented need not present a new one, so no frame callback follows).
     this.video.addEventListener('seeked', () => {
-      if (this.disposed || !this.video.paused) return;
+      if (this.disposed || !this.video.paused || this.video.seeking) return;
       this.el.dataset.frame = String(Math.floor(this.video.currentTime * this.clock.fps + 1e-3));
     });
     this.sync();
@@ -163,10 +167,12 @@ export class VideoView {
       if (v.paused) v.play().catch(() => {});
       if (Math.abs(v.currentTime - c.time) > 0.15) v.currentTime = c.time;
     } else {
-      if (!v.paused) v.pause();
+      // Pausing always seeks, so that a 'seeked' says which frame is shown once playing stops.
+      const wasPlaying = !v.paused;
+      if (wasPlaying) v.pause();
       // The middle of the frame, so that decoding lands on it.
       const target = (c.frame + 0.5) / c.fps;
-      if (Math.abs(v.currentTime - target) > 0.25 / c.fps) v.currentTime = target;
+      if (wasPlaying || Math.abs(v.currentTime - target) > 0.25 / c.fps) v.currentTime = target;
     }
   }
 
