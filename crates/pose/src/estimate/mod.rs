@@ -67,7 +67,7 @@ pub struct TrackerOptions {
 /// How the adaptive search tries the legs the other way round. While the feet pass each other,
 /// the silhouettes of a ring of cameras cannot tell which leg is which; a tracker that took the
 /// wrong one then stays wrong, since each leg is searched with the other held. On the tuning takes
-/// (4 cameras, tracker seeds 1–4) this took the kick from 69.7 mm to 35.3 mm MPJPE.
+/// (4 cameras, tracker seeds 1–4), with the defaults, the kick went from 69.7 mm to 33.3 mm MPJPE.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct LegExchange {
     /// First-layer particles of each leg's re-fit.
@@ -381,11 +381,11 @@ impl Tracker {
             // (each leg is searched with the other fixed), and once the feet have passed each
             // other with the wrong leg forward, the silhouettes keep it wrong.
             let swapped = space.exchange_legs(&x);
-            let gap = space
-                .of_part(Part::LeftLeg)
-                .into_iter()
-                .chain(space.of_part(Part::RightLeg))
-                .map(|d| (swapped[d] - x[d]).abs())
+            // Only leg parameters differ between the two.
+            let gap = swapped
+                .iter()
+                .zip(&x)
+                .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f64::max);
             if gap >= exchange.min_difference_deg {
                 let mut y = swapped;

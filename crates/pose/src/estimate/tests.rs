@@ -13,6 +13,11 @@ use crate::Proportions;
 use crate::body::BodyModel;
 use crate::phrases::{Phrase, Variation, phrase_motion};
 
+/// One phrase danced by `body` at 30 fps, its full length.
+fn phrase(body: &BodyModel, phrase: Phrase, variation: &Variation) -> motion::Motion {
+    phrase_motion(&[phrase], variation, body.proportions(), 30.0, None)
+}
+
 fn cameras(n: usize, w: u32, h: u32) -> Vec<vision::Camera> {
     vision::ring(n, 3.6, 1.5, Point3::new(0.0, 0.0, 0.95), w, h, 60.0).unwrap()
 }
@@ -55,13 +60,7 @@ fn mpjpe_mm(body: &BodyModel, a: &[f64], b: &[f64]) -> f64 {
 fn each_term_is_lowest_at_the_truth_and_grows_with_the_error() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
     let cams = cameras(4, 160, 120);
-    let motion = phrase_motion(
-        &[Phrase::ArmCircles],
-        &Variation::default(),
-        body.proportions(),
-        30.0,
-        None,
-    );
+    let motion = phrase(&body, Phrase::ArmCircles, &Variation::default());
     let truth = motion.channels(20).unwrap().to_vec();
     let obs = observe(&body, &cams, &truth);
     let views: Vec<View> = cams.iter().cloned().map(View::new).collect();
@@ -176,15 +175,13 @@ fn each_term_is_lowest_at_the_truth_and_grows_with_the_error() {
 fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
     let cams = cameras(4, 160, 120);
-    let motion = phrase_motion(
-        &[Phrase::PortDeBras],
+    let motion = phrase(
+        &body,
+        Phrase::PortDeBras,
         &Variation {
             facing_deg: 30.0,
             ..Variation::default()
         },
-        body.proportions(),
-        30.0,
-        None,
     );
     // The edge term is on here although it is off by default: these perfect observations' edges
     // are the mesh's own contours (no costume), and with silhouettes alone this tracker, given
@@ -217,13 +214,7 @@ fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
 fn a_restored_tracker_continues_bit_for_bit() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
     let cams = cameras(3, 96, 72);
-    let motion = phrase_motion(
-        &[Phrase::Kick],
-        &Variation::default(),
-        body.proportions(),
-        30.0,
-        None,
-    );
+    let motion = phrase(&body, Phrase::Kick, &Variation::default());
     let obs: Vec<Vec<ViewObservation>> = (0..5)
         .map(|f| observe(&body, &cams, motion.channels(2 * f).unwrap()))
         .collect();
@@ -263,13 +254,7 @@ fn a_restored_tracker_continues_bit_for_bit() {
 fn each_facing_hypothesis_gets_its_own_torso_search() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
     let cams = cameras(3, 96, 72);
-    let motion = phrase_motion(
-        &[Phrase::Turn],
-        &Variation::default(),
-        body.proportions(),
-        30.0,
-        None,
-    );
+    let motion = phrase(&body, Phrase::Turn, &Variation::default());
     let obs: Vec<Vec<ViewObservation>> = (0..3)
         .map(|f| observe(&body, &cams, motion.channels(f).unwrap()))
         .collect();
@@ -300,13 +285,7 @@ fn the_leg_exchange_puts_swapped_legs_back() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
     let cams = cameras(4, 160, 120);
     let space = Space::new(&body);
-    let motion = phrase_motion(
-        &[Phrase::Kick],
-        &Variation::default(),
-        body.proportions(),
-        30.0,
-        None,
-    );
+    let motion = phrase(&body, Phrase::Kick, &Variation::default());
     // Frame 35: the kick on its way up, the legs far apart; the tracker comes to it with the
     // two frames before it estimated the wrong way round.
     let params = |f: usize| space.from_frame(motion.channels(f).unwrap());
