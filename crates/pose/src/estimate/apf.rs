@@ -74,7 +74,7 @@ pub struct Annealed {
 }
 
 /// Evaluates every particle in parallel, one scratch per rayon split.
-fn evaluate(space: &Space, cost: &FrameCost<'_>, particles: &[Vec<f64>]) -> Vec<f64> {
+pub(crate) fn evaluate(space: &Space, cost: &FrameCost<'_>, particles: &[Vec<f64>]) -> Vec<f64> {
     particles
         .par_iter()
         .with_min_len(4)

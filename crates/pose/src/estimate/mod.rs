@@ -62,6 +62,15 @@ pub struct TrackerOptions {
     /// The adaptive search's leg exchange: after each frame's search, the legs swapped and both
     /// re-fitted, kept when that costs less (None: off).
     pub leg_exchange: Option<LegExchange>,
+    /// Frames for which an initialisation's best hypothesis facing the other way is tracked
+    /// alongside (0: never). Standing with the arms down, a body seen from a ring of cameras
+    /// looks much the same from behind: the two facings' costs are close, and which is lower
+    /// at the first frame is largely down to the search's draws. The one that explains the
+    /// frames that follow goes on; a tracker locked onto the wrong facing never comes back.
+    pub rival_frames: usize,
+    /// The rival is kept only while its cost is within this fraction of the estimate's (at
+    /// initialisation and every frame after).
+    pub rival_margin: f64,
 }
 
 /// How the adaptive search tries the legs the other way round. While the feet pass each other,
@@ -98,6 +107,8 @@ impl Default for TrackerOptions {
                 layers: 4,
                 min_difference_deg: 15.0,
             }),
+            rival_frames: 8,
+            rival_margin: 0.2,
         }
     }
 }
@@ -119,17 +130,35 @@ pub struct FrameEstimate {
     pub initialised: bool,
 }
 
-/// All that carries over from one frame to the next inside a [`Tracker`]: its generator and the
-/// last two frames' parameters (the temporal prior). Everything else a tracker holds is made from
-/// its body, cameras and options. A tracker given the state another had after frame `k`
-/// ([`Tracker::restore`]) estimates frame `k + 1` onwards exactly as that one would have, bit for
-/// bit: this is what lets a long estimation stop and resume from a checkpoint.
+/// All that carries over from one frame to the next inside a [`Tracker`]: its generator, the
+/// last two frames' parameters (the temporal prior) and the rival's, if one is in the running.
+/// Everything else a tracker holds is made from its body, cameras and options. A tracker given
+/// the state another had after frame `k` ([`Tracker::restore`]) estimates frame `k + 1` onwards
+/// exactly as that one would have, bit for bit: this is what lets a long estimation stop and
+/// resume from a checkpoint.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrackerState {
     /// The generator's state ([`SplitMix64::state`]).
     pub rng: u64,
     /// Parameters of the last (at most two) frames, most recent last; empty before the first.
     pub history: Vec<Vec<f64>>,
+    /// The opposite-facing hypothesis tracked alongside since the last initialisation, if any.
+    #[serde(default)]
+    pub rival: Option<Rival>,
+}
+
+/// The hypothesis facing the other way that a tracker follows for a few frames after an
+/// initialisation (see [`TrackerOptions::rival_frames`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Rival {
+    /// Its parameters over the last (at most two) frames, most recent last.
+    pub history: Vec<Vec<f64>>,
+    /// Frames it has been tracked for.
+    pub frames: usize,
+    /// Its costs summed over those frames and the initialisation's.
+    pub cost: f64,
+    /// The estimate's costs summed over the same frames.
+    pub estimate_cost: f64,
 }
 
 /// A [`TrackerState`] that does not fit the tracker it is given to.
@@ -148,6 +177,8 @@ pub struct Tracker {
     rng: SplitMix64,
     /// Parameters of the last two frames (most recent last).
     history: Vec<Vec<f64>>,
+    /// The opposite facing, while it is still in the running.
+    rival: Option<Rival>,
     /// Index of the root's facing (`root.rz`) in the search space.
     yaw: Option<usize>,
 }
@@ -175,6 +206,7 @@ impl Tracker {
             options,
             topo,
             history: Vec::new(),
+            rival: None,
         })
     }
 
@@ -198,6 +230,7 @@ impl Tracker {
         TrackerState {
             rng: self.rng.state(),
             history: self.history.clone(),
+            rival: self.rival.clone(),
         }
     }
 
@@ -206,21 +239,25 @@ impl Tracker {
     /// of another search space (or more than two frames of history) and leaves the tracker as it
     /// was.
     pub fn restore(&mut self, state: TrackerState) -> Result<(), StateMismatch> {
-        if state.history.len() > 2 {
-            return Err(StateMismatch(format!(
-                "{} frames of history, at most 2",
-                state.history.len()
-            )));
-        }
-        if let Some(x) = state.history.iter().find(|x| x.len() != self.space.len()) {
-            return Err(StateMismatch(format!(
-                "{} parameters per frame, this body has {}",
-                x.len(),
-                self.space.len()
-            )));
+        let rival = state.rival.as_ref().map(|r| &r.history);
+        for history in std::iter::once(&state.history).chain(rival) {
+            if history.len() > 2 {
+                return Err(StateMismatch(format!(
+                    "{} frames of history, at most 2",
+                    history.len()
+                )));
+            }
+            if let Some(x) = history.iter().find(|x| x.len() != self.space.len()) {
+                return Err(StateMismatch(format!(
+                    "{} parameters per frame, this body has {}",
+                    x.len(),
+                    self.space.len()
+                )));
+            }
         }
         self.rng = SplitMix64::new(state.rng);
         self.history = state.history;
+        self.rival = state.rival;
         Ok(())
     }
 
@@ -246,10 +283,12 @@ impl Tracker {
         let (mut x, mut c) = match self.history.last() {
             None => {
                 initialised = true;
-                self.initialise(&cost, &mut rng, &mut evaluations)
+                let (best, rival) = self.initialise(&cost, &mut rng, &mut evaluations);
+                self.rival = rival;
+                best
             }
             Some(_) => {
-                let predicted = self.predict();
+                let predicted = self.predict(&self.history);
                 self.search(
                     &cost,
                     &predicted,
@@ -263,19 +302,48 @@ impl Tracker {
         let mut terms = terms_of(&self.space, &cost, &x);
         if !initialised && terms.silhouette > self.options.lost_silhouette {
             // Lost: search again from the observations alone, and keep whichever is better.
-            let (y, cy) = self.initialise(&cost, &mut rng, &mut evaluations);
+            let ((y, cy), rival) = self.initialise(&cost, &mut rng, &mut evaluations);
             if cy < c {
                 (x, c) = (y, cy);
                 terms = terms_of(&self.space, &cost, &x);
                 initialised = true;
+                self.rival = rival;
+            }
+        }
+        if let Some(mut rival) = self.rival.take_if(|_| !initialised) {
+            // The rival tracked through this frame too; whichever explains it better is the
+            // estimate from here on (the frames already reported stay as they were).
+            let predicted = self.predict(&rival.history);
+            let (mut y, mut cy) = self.search(
+                &cost,
+                &predicted,
+                1.0,
+                self.options.adaptive,
+                &mut rng,
+                &mut evaluations,
+            );
+            rival.cost += cy;
+            rival.estimate_cost += c;
+            // Summed since the initialisation: a single frame's costs are too close to call.
+            // (Asking the rival for a lead of 2 % lost one more batch take than it saved.)
+            if rival.cost < rival.estimate_cost {
+                std::mem::swap(&mut self.history, &mut rival.history);
+                std::mem::swap(&mut rival.cost, &mut rival.estimate_cost);
+                std::mem::swap(&mut x, &mut y);
+                std::mem::swap(&mut c, &mut cy);
+                terms = terms_of(&self.space, &cost, &x);
+            }
+            push_frame(&mut rival.history, y);
+            rival.frames += 1;
+            if rival.frames < self.options.rival_frames
+                && rival.cost <= rival.estimate_cost * (1.0 + self.options.rival_margin)
+            {
+                self.rival = Some(rival);
             }
         }
         self.rng = rng;
         let confidence = self.confidence(&terms);
-        self.history.push(x.clone());
-        if self.history.len() > 2 {
-            self.history.remove(0);
-        }
+        push_frame(&mut self.history, x.clone());
         let mut channels = Vec::new();
         self.space.to_frame(&x, &mut channels);
         FrameEstimate {
@@ -290,11 +358,11 @@ impl Tracker {
 
     /// The temporal prior: constant velocity, damped by half. (Carrying the pelvis's velocity in
     /// full, with twice the yaw step, was tried: 64 mm instead of 40 on the tuning take.)
-    fn predict(&self) -> Vec<f64> {
-        let last = &self.history[self.history.len() - 1];
+    fn predict(&self, history: &[Vec<f64>]) -> Vec<f64> {
+        let last = &history[history.len() - 1];
         let mut x = last.clone();
-        if self.history.len() >= 2 {
-            let prev = &self.history[self.history.len() - 2];
+        if history.len() >= 2 {
+            let prev = &history[history.len() - 2];
             for (i, v) in x.iter_mut().enumerate() {
                 *v += 0.5 * (last[i] - prev[i]);
             }
@@ -464,13 +532,15 @@ impl Tracker {
     }
 
     /// Finds the body from the observations alone: its position from the silhouettes' centroid
-    /// rays, its facing by trying eight directions, each refined by a wide search.
+    /// rays, its facing by trying eight directions, each refined by a wide search and a scan of
+    /// the facing. Returns the best hypothesis and, when one facing the other way comes close,
+    /// that one as the rival to track alongside.
     fn initialise(
         &self,
         cost: &FrameCost<'_>,
         rng: &mut SplitMix64,
         evaluations: &mut usize,
-    ) -> (Vec<f64>, f64) {
+    ) -> ((Vec<f64>, f64), Option<Rival>) {
         let centre = silhouette_centre_of(&self.cameras(), cost.observations);
         let rest = self.body.skeleton().rest_positions()[J::HIPS];
         let dofs = self.space.dofs();
@@ -487,20 +557,99 @@ impl Tracker {
         if let Some(i) = idx("right_shoulder.y") {
             base[i] = -80.0;
         }
-        let yaw = self.yaw.unwrap_or(3);
-        let mut best: (Vec<f64>, f64) = (base.clone(), f64::INFINITY);
-        for k in 0..8 {
-            let mut x = base.clone();
-            x[yaw] = k as f64 * 45.0;
-            // Every hypothesis gets the adaptive search, twice, at three times the tracking step:
-            // initialisation is not what the classic-vs-adaptive comparison measures.
-            let (y, _) = self.search(cost, &x, 3.0, true, rng, evaluations);
-            let (y, c) = self.search(cost, &y, 1.0, true, rng, evaluations);
-            if c < best.1 {
-                best = (y, c);
+        let Some(yaw) = self.yaw else {
+            return (self.search(cost, &base, 3.0, true, rng, evaluations), None);
+        };
+        // The facing first scanned in 5° steps all round, the pose held: each of the eight
+        // directions starts from the best facing within 20° of it.
+        let scan: Vec<Vec<f64>> = (0..72)
+            .map(|i| {
+                let mut x = base.clone();
+                x[yaw] = f64::from(i) * 5.0 - 20.0;
+                x
+            })
+            .collect();
+        let scanned = apf::evaluate(&self.space, cost, &scan);
+        *evaluations += scanned.len();
+        // Every hypothesis gets the adaptive search, twice, at three times the tracking step and at
+        // it: initialisation is not what the classic-vs-adaptive comparison measures. (Only the
+        // wide search for all eight, and the second for the best two, cost the bow 17 mm.)
+        let mut found: Vec<(Vec<f64>, f64)> = (0..8)
+            .map(|k| {
+                let i = (9 * k..9 * k + 9)
+                    .min_by(|&a, &b| scanned[a].total_cmp(&scanned[b]))
+                    .expect("nine facings a direction");
+                let (y, _) = self.search(cost, &scan[i], 3.0, true, rng, evaluations);
+                let (y, c) = self.search(cost, &y, 1.0, true, rng, evaluations);
+                self.scan_facing(cost, y, c, evaluations)
+            })
+            .collect();
+        found.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let facing_apart = |a: &[f64], b: &[f64]| {
+            let d = (a[yaw] - b[yaw]).rem_euclid(360.0);
+            d.min(360.0 - d) > 120.0
+        };
+        // The best and the best facing the other way (when not far behind) are refined again.
+        let margin = 1.0 + self.options.rival_margin;
+        let opposite = found
+            .iter()
+            .skip(1)
+            .find(|h| facing_apart(&h.0, &found[0].0))
+            .filter(|h| self.options.rival_frames > 0 && h.1 <= found[0].1 * margin * margin)
+            .cloned();
+        let mut refine = |(x, _): (Vec<f64>, f64)| {
+            let (y, c) = self.search(cost, &x, 1.0, true, rng, evaluations);
+            self.scan_facing(cost, y, c, evaluations)
+        };
+        let mut best = refine(found.swap_remove(0));
+        let Some(mut other) = opposite.map(&mut refine) else {
+            return (best, None);
+        };
+        if other.1 < best.1 {
+            std::mem::swap(&mut best, &mut other);
+        }
+        let rival = (other.1 <= best.1 * margin).then(|| Rival {
+            history: vec![other.0],
+            frames: 0,
+            cost: other.1,
+            estimate_cost: best.1,
+        });
+        (best, rival)
+    }
+
+    /// The facing of `x` (cost `c`) scanned over ±20° in 4° steps, then ±3° in 1° steps, all else
+    /// held: the searches refine the facing poorly, as it is one of the torso's many parameters
+    /// (on the batch takes lost at their first frame, they left the right facing 8–17° out, and
+    /// its cost above the opposite facing's).
+    fn scan_facing(
+        &self,
+        cost: &FrameCost<'_>,
+        x: Vec<f64>,
+        c: f64,
+        evaluations: &mut usize,
+    ) -> (Vec<f64>, f64) {
+        let Some(yaw) = self.yaw else {
+            return (x, c);
+        };
+        let (mut x, mut c) = (x, c);
+        for (span, step) in [(5, 4.0), (3, 1.0)] {
+            let candidates: Vec<Vec<f64>> = (-span..=span)
+                .filter(|&i| i != 0)
+                .map(|i| {
+                    let mut y = x.clone();
+                    y[yaw] += f64::from(i) * step;
+                    y
+                })
+                .collect();
+            let costs = apf::evaluate(&self.space, cost, &candidates);
+            *evaluations += costs.len();
+            for (y, cy) in candidates.into_iter().zip(costs) {
+                if cy < c {
+                    (x, c) = (y, cy);
+                }
             }
         }
-        best
+        (x, c)
     }
 
     /// Confidence per joint from how well the estimate explains the silhouettes: one value for the
@@ -508,6 +657,14 @@ impl Tracker {
     fn confidence(&self, terms: &Terms) -> Vec<f64> {
         let fit = (1.0 - terms.silhouette / self.options.lost_silhouette).clamp(0.0, 1.0);
         vec![fit; self.body.skeleton().joints().len()]
+    }
+}
+
+/// Appends a frame's parameters to a history of the last two.
+fn push_frame(history: &mut Vec<Vec<f64>>, x: Vec<f64>) {
+    history.push(x);
+    if history.len() > 2 {
+        history.remove(0);
     }
 }
 

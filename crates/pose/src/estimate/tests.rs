@@ -209,7 +209,8 @@ fn the_adaptive_tracker_follows_a_phrase_from_four_views() {
 }
 
 /// A tracker stopped after some frames and another one given its state (through JSON, as a
-/// checkpoint keeps it) estimate the remaining frames exactly as one tracker running through.
+/// checkpoint keeps it) estimate the remaining frames exactly as one tracker running through,
+/// an opposite-facing rival in the running included.
 #[test]
 fn a_restored_tracker_continues_bit_for_bit() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
@@ -220,6 +221,8 @@ fn a_restored_tracker_continues_bit_for_bit() {
         .collect();
     let options = TrackerOptions {
         seed: 9,
+        // Wide enough that the rival is still tracked when the state is taken.
+        rival_margin: 10.0,
         ..TrackerOptions::default()
     };
     let mut through = Tracker::new(body.clone(), cams.clone(), options.clone()).unwrap();
@@ -227,6 +230,7 @@ fn a_restored_tracker_continues_bit_for_bit() {
 
     let mut first = Tracker::new(body.clone(), cams.clone(), options.clone()).unwrap();
     let mut resumed: Vec<_> = obs[..2].iter().map(|o| first.track(o, None)).collect();
+    assert!(first.state().rival.is_some_and(|r| r.frames == 1));
     let saved = serde_json::to_string(&first.state()).unwrap();
     drop(first);
     let mut second = Tracker::new(body.clone(), cams.clone(), options).unwrap();
@@ -242,9 +246,73 @@ fn a_restored_tracker_continues_bit_for_bit() {
     let bad = super::TrackerState {
         rng: 1,
         history: vec![vec![0.0; 3]],
+        rival: None,
     };
     assert!(second.restore(bad).is_err());
+    let bad_rival = super::TrackerState {
+        rival: Some(super::Rival {
+            history: vec![vec![0.0; 3]],
+            frames: 0,
+            cost: 0.0,
+            estimate_cost: 0.0,
+        }),
+        ..before.clone()
+    };
+    assert!(second.restore(bad_rival).is_err());
     assert_eq!(second.state(), before);
+}
+
+/// A tracker that took the wrong facing at the start cannot turn round by searching (its facing
+/// hypotheses are 10° apart); the rival facing the other way, tracked alongside, takes over once
+/// it explains the frames better, and the wrong one becomes the rival.
+#[test]
+fn the_rival_facing_takes_over_when_it_explains_the_frames_better() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let space = Space::new(&body);
+    let yaw = space
+        .dofs()
+        .iter()
+        .position(|d| d.name == "root.rz")
+        .unwrap();
+    let motion = phrase(&body, Phrase::Kick, &Variation::default());
+    let params = |f: usize| space.from_frame(motion.channels(f).unwrap());
+    let turned = |f: usize| {
+        let mut x = params(f);
+        x[yaw] += 180.0;
+        x
+    };
+    let f = 35;
+    let truth = motion.channels(f).unwrap().to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let track_from_the_wrong_facing = |rival: bool| {
+        let mut tracker =
+            Tracker::new(body.clone(), cams.clone(), TrackerOptions::default()).unwrap();
+        let mut state = tracker.state();
+        state.history = vec![turned(f - 2), turned(f - 1)];
+        state.rival = rival.then(|| super::Rival {
+            history: vec![params(f - 2), params(f - 1)],
+            frames: 1,
+            cost: 0.1,
+            estimate_cost: 0.1,
+        });
+        tracker.restore(state).unwrap();
+        let est = tracker.track(&obs, None);
+        assert!(!est.initialised);
+        (
+            mpjpe_mm(&body, &est.channels, &truth),
+            tracker.state().rival,
+        )
+    };
+    let (with, rival) = track_from_the_wrong_facing(true);
+    let (without, _) = track_from_the_wrong_facing(false);
+    eprintln!("MPJPE from the wrong facing: {with:.1} mm with the rival, {without:.1} without");
+    assert!(
+        with < 20.0 && without > 150.0,
+        "{with:.1} vs {without:.1} mm"
+    );
+    // Far behind now, the wrong facing is dropped.
+    assert!(rival.is_none(), "{rival:?}");
 }
 
 /// While tracking, the root and torso are searched once per facing hypothesis (their benefit on
