@@ -287,17 +287,7 @@ impl Tracker {
                 self.rival = rival;
                 best
             }
-            Some(_) => {
-                let predicted = self.predict(&self.history);
-                self.search(
-                    &cost,
-                    &predicted,
-                    1.0,
-                    self.options.adaptive,
-                    &mut rng,
-                    &mut evaluations,
-                )
-            }
+            Some(_) => self.track_from(&self.history, &cost, &mut rng, &mut evaluations),
         };
         let mut terms = terms_of(&self.space, &cost, &x);
         if !initialised && terms.silhouette > self.options.lost_silhouette {
@@ -313,19 +303,12 @@ impl Tracker {
         if let Some(mut rival) = self.rival.take_if(|_| !initialised) {
             // The rival tracked through this frame too; whichever explains it better is the
             // estimate from here on (the frames already reported stay as they were).
-            let predicted = self.predict(&rival.history);
-            let (mut y, mut cy) = self.search(
-                &cost,
-                &predicted,
-                1.0,
-                self.options.adaptive,
-                &mut rng,
-                &mut evaluations,
-            );
+            let (mut y, mut cy) =
+                self.track_from(&rival.history, &cost, &mut rng, &mut evaluations);
             rival.cost += cy;
             rival.estimate_cost += c;
             // Summed since the initialisation: a single frame's costs are too close to call.
-            // (Asking the rival for a lead of 2 % lost one more batch take than it saved.)
+            // (Asking the rival for a lead of 2 % lost a batch take and saved none.)
             if rival.cost < rival.estimate_cost {
                 std::mem::swap(&mut self.history, &mut rival.history);
                 std::mem::swap(&mut rival.cost, &mut rival.estimate_cost);
@@ -354,6 +337,20 @@ impl Tracker {
             cost: c,
             initialised,
         }
+    }
+
+    /// One frame tracked on from `history` (the estimate's or the rival's): the tracking search
+    /// from the temporal prior.
+    fn track_from(
+        &self,
+        history: &[Vec<f64>],
+        cost: &FrameCost<'_>,
+        rng: &mut SplitMix64,
+        evaluations: &mut usize,
+    ) -> (Vec<f64>, f64) {
+        let predicted = self.predict(history);
+        let adaptive = self.options.adaptive;
+        self.search(cost, &predicted, 1.0, adaptive, rng, evaluations)
     }
 
     /// The temporal prior: constant velocity, damped by half. (Carrying the pelvis's velocity in
