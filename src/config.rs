@@ -96,6 +96,10 @@ pub struct EstimateArgs {
     /// Only the first N frames.
     #[arg(long)]
     pub frames: Option<usize>,
+    /// Smooth the finished motion over time by a Gaussian of this σ in frames (0: keep every
+    /// frame as tracked). Never across a re-initialisation.
+    #[arg(long, default_value_t = pose::estimate::SMOOTHING_FRAMES, value_parser = parse_smoothing)]
+    pub smooth: f64,
     /// No per-frame progress on stderr.
     #[arg(long)]
     pub quiet: bool,
@@ -576,6 +580,15 @@ pub struct BenchArgs {
     /// bench creates and drops a scratch database there, touching nothing else.
     #[arg(long, env = "ORCHESIS_BENCH_DATABASE_URL")]
     pub database_url: Option<String>,
+}
+
+/// `--smooth`: a σ in frames between 0 and 10.
+fn parse_smoothing(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=10.0).contains(&v) => Ok(v),
+        Ok(_) => Err("must be between 0 and 10 (frames)".into()),
+        Err(e) => Err(format!("not a number: {e}")),
+    }
 }
 
 #[cfg(test)]

@@ -355,6 +355,9 @@ pub struct Settings {
     pub body_height: Option<f64>,
     /// Only the first this many frames.
     pub max_frames: Option<usize>,
+    /// σ in frames of the smoothing over time of the finished motion (0: none; see
+    /// [`pose::estimate::settle`]).
+    pub smoothing_frames: f64,
     /// Print progress on stderr.
     pub progress: bool,
     /// Write what the estimator saw and fitted for every tenth frame here (PNG per camera).
@@ -886,9 +889,12 @@ impl<'t> Estimation<'t> {
                 self.frames
             );
         }
-        let mut values = Vec::with_capacity(frames.iter().map(|f| f.channels.len()).sum());
-        for f in &frames {
-            values.extend_from_slice(&f.channels);
+        // The rival's revisions applied and the frames smoothed over time; the report keeps
+        // each frame as it was tracked.
+        let settled = pose::estimate::settle(&frames, self.settings.smoothing_frames);
+        let mut values = Vec::with_capacity(settled.iter().map(Vec::len).sum());
+        for c in &settled {
+            values.extend_from_slice(c);
         }
         let motion = Motion::new(
             self.tracker.body().skeleton().clone(),
@@ -997,6 +1003,7 @@ pub fn estimate(args: crate::config::EstimateArgs) -> anyhow::Result<()> {
         downscale: args.downscale,
         body_height: args.body_height,
         max_frames: args.frames,
+        smoothing_frames: args.smooth,
         progress: !args.quiet,
         debug_dir: args.debug_dir.clone(),
     };
@@ -1077,6 +1084,7 @@ pub fn write_outputs(out: &Path, est: &Estimated, settings: &Settings) -> anyhow
             "cost": f.cost,
             "terms": f.terms,
             "initialised": f.initialised,
+            "rival_took_over": !f.revises.is_empty(),
         })).collect::<Vec<_>>(),
     });
     let path = report_path(out);
@@ -1140,6 +1148,7 @@ pub fn eval_batch(dir: &Path, no_adapt: bool, json: bool) -> anyhow::Result<()> 
                 downscale: None,
                 body_height: None,
                 max_frames: None,
+                smoothing_frames: pose::estimate::SMOOTHING_FRAMES,
                 progress: false,
                 debug_dir: None,
             };

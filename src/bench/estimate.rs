@@ -58,6 +58,7 @@ pub fn run(quick: bool) -> anyhow::Result<Vec<Record>> {
             downscale: None,
             body_height: None,
             max_frames: None,
+            smoothing_frames: pose::estimate::SMOOTHING_FRAMES,
             progress: false,
             debug_dir: None,
         };

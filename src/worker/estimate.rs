@@ -65,6 +65,10 @@ pub struct EstimateParams {
     /// Frames per checkpoint (1–10000, default 30). The motion does not depend on it.
     #[serde(default = "default_chunk_frames")]
     pub chunk_frames: u32,
+    /// σ in frames of the smoothing over time applied to the finished motion (0–10, default
+    /// 1.2; 0 keeps every frame as tracked).
+    #[serde(default = "default_smoothing_frames")]
+    pub smoothing_frames: f64,
     /// For tests of resumption: the job's first attempt fails (retryably) after writing this
     /// many checkpoints, as a crash there would; the retry resumes from the last one. Left out
     /// of the OpenAPI document, and refused as an unknown field unless the server runs with
@@ -82,6 +86,10 @@ fn default_chunk_frames() -> u32 {
     DEFAULT_CHUNK_FRAMES
 }
 
+fn default_smoothing_frames() -> f64 {
+    pose::estimate::SMOOTHING_FRAMES
+}
+
 impl Default for EstimateParams {
     fn default() -> Self {
         EstimateParams {
@@ -90,6 +98,7 @@ impl Default for EstimateParams {
             no_adapt: false,
             frames: None,
             chunk_frames: DEFAULT_CHUNK_FRAMES,
+            smoothing_frames: default_smoothing_frames(),
             interrupt_after_chunks: None,
         }
     }
@@ -135,6 +144,12 @@ impl EstimateParams {
             e.push(FieldError::new(
                 "/chunk_frames",
                 "must be between 1 and 10000",
+            ));
+        }
+        if !(0.0..=10.0).contains(&self.smoothing_frames) {
+            e.push(FieldError::new(
+                "/smoothing_frames",
+                "must be between 0 and 10 (frames)",
             ));
         }
         if self.interrupt_after_chunks == Some(0) {
@@ -715,6 +730,7 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         downscale: None,
         body_height: None,
         max_frames: params.frames.map(|n| n as usize),
+        smoothing_frames: params.smoothing_frames,
         progress: false,
         debug_dir: None,
     };

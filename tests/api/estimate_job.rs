@@ -247,7 +247,7 @@ async fn end_to_end(server: TestServer, label: &str) {
     // Every default is written into the job, so equal requests share a result key.
     assert_eq!(
         job["params"],
-        json!({"seed": 3, "no_adapt": false, "chunk_frames": 2})
+        json!({"seed": 3, "no_adapt": false, "chunk_frames": 2, "smoothing_frames": 1.2})
     );
     assert_eq!(job["inputs"].as_array().unwrap().len(), 3, "{job}");
     let id = job["id"].as_str().unwrap();
@@ -467,6 +467,18 @@ async fn estimate_job_refuses_takes_and_parameters_that_cannot_work() {
             "invalid-field",
             "/chunk_frames",
         ),
+        (
+            json!({"smoothing_frames": 11}),
+            422,
+            "invalid-field",
+            "/smoothing_frames",
+        ),
+        (
+            json!({"smoothing_frames": -0.5}),
+            422,
+            "invalid-field",
+            "/smoothing_frames",
+        ),
         (json!({"views": ["cam_a"]}), 422, "invalid-field", "/views"),
         (
             json!({"views": ["cam_a", "cam_a"]}),
@@ -609,7 +621,14 @@ async fn estimate_job_refuses_takes_and_parameters_that_cannot_work() {
         assert!(conflicts.contains(code), "409 does not name {code}");
     }
     let props = &doc["components"]["schemas"]["EstimateParams"]["properties"];
-    for p in ["seed", "views", "no_adapt", "frames", "chunk_frames"] {
+    for p in [
+        "seed",
+        "views",
+        "no_adapt",
+        "frames",
+        "chunk_frames",
+        "smoothing_frames",
+    ] {
         assert!(props.get(p).is_some(), "EstimateParams lacks {p}: {props}");
     }
     server.stop().await;

@@ -6,7 +6,8 @@
 //! - [`topo`]: the heat-diffusion topology term and its per-body and per-frame data;
 //! - [`apf`]: one annealing run (the classic filter's layer loop, with KLD-sampling and early stop);
 //! - this module: the tracker — initialisation, the temporal prior, the hierarchical (adaptive) or
-//!   all-at-once (classic) search per frame, loss detection and re-initialisation, confidence.
+//!   all-at-once (classic) search per frame, loss detection and re-initialisation, confidence;
+//! - [`settle`]: the tracked frames made into the motion to keep (a rival's revisions, smoothing).
 //!
 //! Pure compute: observations in, channel frames out; reading takes is the caller's business.
 //! Deterministic for a given seed (parallel evaluation changes no result: particles are drawn on
@@ -15,6 +16,7 @@
 pub mod apf;
 pub mod cost;
 pub mod params;
+pub mod settle;
 pub mod topo;
 
 use geometry::rng::SplitMix64;
@@ -25,6 +27,7 @@ use crate::skeleton::joint as J;
 use apf::{Anneal, Kld, anneal};
 use cost::{CostWeights, FrameCost, Scratch, Terms, View, ViewObservation};
 use params::{Part, Space};
+pub use settle::{SMOOTHING_FRAMES, settle};
 use topo::{TopoFrame, TopoModel};
 
 /// How the tracker searches.
@@ -61,7 +64,14 @@ pub struct TrackerOptions {
     pub yaw_hypotheses: Vec<f64>,
     /// The adaptive search's leg exchange: after each frame's search, the legs swapped and both
     /// re-fitted, kept when that costs less (None: off).
-    pub leg_exchange: Option<LegExchange>,
+    pub leg_exchange: Option<LimbRefit>,
+    /// The adaptive search's arm mirroring while tracking: after the leg exchange, each arm put
+    /// in the other arm's pose mirrored and re-fitted, kept when that costs less (None: off).
+    /// Neither at an initialisation nor while a rival facing is in the running: a body seen from
+    /// behind with its arms mirrored casts the same silhouettes, so it would make the wrong
+    /// facing as good as the right one (at initialisations, it lost two batch takes that way; in
+    /// the rival's frames, a third).
+    pub arm_mirror: Option<LimbRefit>,
     /// Frames for which an initialisation's best hypothesis facing the other way is tracked
     /// alongside (0: never). Standing with the arms down, a body seen from a ring of cameras
     /// looks much the same from behind: the two facings' costs are close, and which is lower
@@ -73,17 +83,19 @@ pub struct TrackerOptions {
     pub rival_margin: f64,
 }
 
-/// How the adaptive search tries the legs the other way round. While the feet pass each other,
-/// the silhouettes of a ring of cameras cannot tell which leg is which; a tracker that took the
-/// wrong one then stays wrong, since each leg is searched with the other held. On the tuning takes
-/// (4 cameras, tracker seeds 1–4), with the defaults, the kick went from 69.7 mm to 33.3 mm MPJPE.
+/// How the adaptive search tries a limb somewhere its own search from the prediction cannot get:
+/// the legs the other way round ([`TrackerOptions::leg_exchange`]), an arm in the other's pose
+/// mirrored ([`TrackerOptions::arm_mirror`]). While the feet pass each other, the silhouettes of
+/// a ring of cameras cannot tell which leg is which; a tracker that took the wrong one then stays
+/// wrong, since each leg is searched with the other held. On the tuning takes (4 cameras, tracker
+/// seeds 1–4), with the defaults, the kick went from 69.7 mm to 33.3 mm MPJPE with the exchange.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct LegExchange {
-    /// First-layer particles of each leg's re-fit.
+pub struct LimbRefit {
+    /// First-layer particles of each limb's re-fit.
     pub particles: usize,
-    /// Most layers of each leg's re-fit.
+    /// Most layers of each limb's re-fit.
     pub layers: usize,
-    /// Not tried when no leg parameter would change by this much (degrees): legs side by side.
+    /// Not tried when no parameter would change by this much (degrees): limbs already alike.
     pub min_difference_deg: f64,
 }
 
@@ -102,10 +114,15 @@ impl Default for TrackerOptions {
             lost_silhouette: 0.30,
             trim_worst_view: true,
             yaw_hypotheses: vec![0.0, 10.0, -10.0],
-            leg_exchange: Some(LegExchange {
+            leg_exchange: Some(LimbRefit {
                 particles: 20,
                 layers: 4,
                 min_difference_deg: 15.0,
+            }),
+            arm_mirror: Some(LimbRefit {
+                particles: 20,
+                layers: 4,
+                min_difference_deg: 30.0,
             }),
             rival_frames: 8,
             rival_margin: 0.2,
@@ -128,6 +145,11 @@ pub struct FrameEstimate {
     pub cost: f64,
     /// Whether the frame was (re-)initialised rather than tracked from the last.
     pub initialised: bool,
+    /// When the rival took over at this frame: its channel frames for the frames before this one
+    /// since the initialisation, oldest first. They replace what was reported for those frames
+    /// (see [`settle`]); empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub revises: Vec<Vec<f64>>,
 }
 
 /// All that carries over from one frame to the next inside a [`Tracker`]: its generator, the
@@ -151,11 +173,12 @@ pub struct TrackerState {
 /// initialisation (see [`TrackerOptions::rival_frames`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Rival {
-    /// Its parameters over the last (at most two) frames, most recent last.
-    pub history: Vec<Vec<f64>>,
-    /// Frames it has been tracked for.
-    pub frames: usize,
-    /// Its costs summed over those frames and the initialisation's.
+    /// Its parameters at each frame from the initialisation on, oldest first.
+    pub path: Vec<Vec<f64>>,
+    /// The estimate's parameters over the same frames: they are what the rival's path replaces
+    /// when it takes over, and what comes back if the estimate's old path takes over again.
+    pub estimate_path: Vec<Vec<f64>>,
+    /// Its costs summed over those frames.
     pub cost: f64,
     /// The estimate's costs summed over the same frames.
     pub estimate_cost: f64,
@@ -236,17 +259,27 @@ impl Tracker {
 
     /// Continues from `state`, taken from a tracker of the same body, cameras and options after
     /// some frame: the next [`Tracker::track`] estimates the frame after that one. Refuses a state
-    /// of another search space (or more than two frames of history) and leaves the tracker as it
-    /// was.
+    /// of another search space (or more than two frames of history, or a rival's paths longer
+    /// than its frames allow or of different lengths) and leaves the tracker as it was.
     pub fn restore(&mut self, state: TrackerState) -> Result<(), StateMismatch> {
-        let rival = state.rival.as_ref().map(|r| &r.history);
-        for history in std::iter::once(&state.history).chain(rival) {
-            if history.len() > 2 {
+        if state.history.len() > 2 {
+            return Err(StateMismatch(format!(
+                "{} frames of history, at most 2",
+                state.history.len()
+            )));
+        }
+        if let Some(r) = &state.rival {
+            let most = self.options.rival_frames;
+            if r.path.is_empty() || r.path.len() > most || r.path.len() != r.estimate_path.len() {
                 return Err(StateMismatch(format!(
-                    "{} frames of history, at most 2",
-                    history.len()
+                    "a rival's paths of {} and {} frames, where 1 to {most} alike fit",
+                    r.path.len(),
+                    r.estimate_path.len()
                 )));
             }
+        }
+        let paths = state.rival.iter().flat_map(|r| [&r.path, &r.estimate_path]);
+        for history in std::iter::once(&state.history).chain(paths) {
             if let Some(x) = history.iter().find(|x| x.len() != self.space.len()) {
                 return Err(StateMismatch(format!(
                     "{} parameters per frame, this body has {}",
@@ -287,7 +320,13 @@ impl Tracker {
                 self.rival = rival;
                 best
             }
-            Some(_) => self.track_from(&self.history, &cost, &mut rng, &mut evaluations),
+            Some(_) => {
+                // The arm mirror waits until no rival facing is in the running: with the arms
+                // mirrored, the facing the other way explains the frames as well.
+                let mirror_arms = self.rival.is_none();
+                let history = &self.history;
+                self.track_from(history, mirror_arms, &cost, &mut rng, &mut evaluations)
+            }
         };
         let mut terms = terms_of(&self.space, &cost, &x);
         if !initialised && terms.silhouette > self.options.lost_silhouette {
@@ -300,25 +339,38 @@ impl Tracker {
                 self.rival = rival;
             }
         }
+        let mut revises = Vec::new();
         if let Some(mut rival) = self.rival.take_if(|_| !initialised) {
             // The rival tracked through this frame too; whichever explains it better is the
-            // estimate from here on (the frames already reported stay as they were).
+            // estimate from here on, and its path revises the frames since the initialisation.
             let (mut y, mut cy) =
-                self.track_from(&rival.history, &cost, &mut rng, &mut evaluations);
+                self.track_from(&rival.path, false, &cost, &mut rng, &mut evaluations);
             rival.cost += cy;
             rival.estimate_cost += c;
             // Summed since the initialisation: a single frame's costs are too close to call.
             // (Asking the rival for a lead of 2 % lost a batch take and saved none.)
             if rival.cost < rival.estimate_cost {
-                std::mem::swap(&mut self.history, &mut rival.history);
+                std::mem::swap(&mut rival.path, &mut rival.estimate_path);
                 std::mem::swap(&mut rival.cost, &mut rival.estimate_cost);
                 std::mem::swap(&mut x, &mut y);
                 std::mem::swap(&mut c, &mut cy);
                 terms = terms_of(&self.space, &cost, &x);
+                let tail = rival.estimate_path.len().saturating_sub(2);
+                self.history = rival.estimate_path[tail..].to_vec();
+                revises = rival
+                    .estimate_path
+                    .iter()
+                    .map(|p| {
+                        let mut channels = Vec::new();
+                        self.space.to_frame(p, &mut channels);
+                        channels
+                    })
+                    .collect();
             }
-            push_frame(&mut rival.history, y);
-            rival.frames += 1;
-            if rival.frames < self.options.rival_frames
+            rival.path.push(y);
+            rival.estimate_path.push(x.clone());
+            // The paths hold the initialisation's frame and every frame tracked since.
+            if rival.path.len() <= self.options.rival_frames
                 && rival.cost <= rival.estimate_cost * (1.0 + self.options.rival_margin)
             {
                 self.rival = Some(rival);
@@ -336,21 +388,31 @@ impl Tracker {
             terms,
             cost: c,
             initialised,
+            revises,
         }
     }
 
     /// One frame tracked on from `history` (the estimate's or the rival's): the tracking search
-    /// from the temporal prior.
+    /// from the temporal prior, with the arm mirror when `mirror_arms`.
     fn track_from(
         &self,
         history: &[Vec<f64>],
+        mirror_arms: bool,
         cost: &FrameCost<'_>,
         rng: &mut SplitMix64,
         evaluations: &mut usize,
     ) -> (Vec<f64>, f64) {
         let predicted = self.predict(history);
         let adaptive = self.options.adaptive;
-        self.search(cost, &predicted, 1.0, adaptive, rng, evaluations)
+        self.search(
+            cost,
+            &predicted,
+            1.0,
+            adaptive,
+            mirror_arms,
+            rng,
+            evaluations,
+        )
     }
 
     /// The temporal prior: constant velocity, damped by half. (Carrying the pelvis's velocity in
@@ -368,13 +430,16 @@ impl Tracker {
         x
     }
 
-    /// One frame's search from `start`, with the first diffusion scaled by `scale`.
+    /// One frame's search from `start`, with the first diffusion scaled by `scale`, and the arm
+    /// mirror when `mirror_arms` (tracking, with no rival facing in the running).
+    #[allow(clippy::too_many_arguments)]
     fn search(
         &self,
         cost: &FrameCost<'_>,
         start: &[f64],
         scale: f64,
         adaptive: bool,
+        mirror_arms: bool,
         rng: &mut SplitMix64,
         evaluations: &mut usize,
     ) -> (Vec<f64>, f64) {
@@ -446,13 +511,7 @@ impl Tracker {
             // (each leg is searched with the other fixed), and once the feet have passed each
             // other with the wrong leg forward, the silhouettes keep it wrong.
             let swapped = space.exchange_legs(&x);
-            // Only leg parameters differ between the two.
-            let gap = swapped
-                .iter()
-                .zip(&x)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
-            if gap >= exchange.min_difference_deg {
+            if max_difference(&x, &swapped) >= exchange.min_difference_deg {
                 let mut y = swapped;
                 let mut cy = f64::INFINITY;
                 for part in [Part::LeftLeg, Part::RightLeg] {
@@ -471,6 +530,29 @@ impl Tracker {
                 }
                 if cy < c {
                     (x, c) = (y, cy);
+                }
+            }
+        }
+        if let Some(mirror) = self
+            .options
+            .arm_mirror
+            .filter(|_| mirror_arms && scale <= 1.0)
+        {
+            // Each arm in the other's pose, mirrored, and re-fitted. Arms moving in mirror image
+            // (a jump's swing, a bow's arms) are common in dance; an arm the tracker lost, searched
+            // from where it went wrong, rarely comes back on its own.
+            for (from, to) in [
+                (Part::LeftArm, Part::RightArm),
+                (Part::RightArm, Part::LeftArm),
+            ] {
+                let y = space.mirror_onto(&x, from, to);
+                if max_difference(&x, &y) >= mirror.min_difference_deg {
+                    let r =
+                        self.anneal_part(cost, &y, to, scale, mirror.particles, mirror.layers, rng);
+                    *evaluations += r.evaluations;
+                    if r.best_cost < c {
+                        (x, c) = (r.best, r.best_cost);
+                    }
                 }
             }
         }
@@ -555,7 +637,10 @@ impl Tracker {
             base[i] = -80.0;
         }
         let Some(yaw) = self.yaw else {
-            return (self.search(cost, &base, 3.0, true, rng, evaluations), None);
+            return (
+                self.search(cost, &base, 3.0, true, false, rng, evaluations),
+                None,
+            );
         };
         // The facing first scanned in 5° steps all round, the pose held: each of the eight
         // directions starts from the best facing within 20° of it.
@@ -576,8 +661,8 @@ impl Tracker {
                 let i = (9 * k..9 * k + 9)
                     .min_by(|&a, &b| scanned[a].total_cmp(&scanned[b]))
                     .expect("nine facings a direction");
-                let (y, _) = self.search(cost, &scan[i], 3.0, true, rng, evaluations);
-                let (y, c) = self.search(cost, &y, 1.0, true, rng, evaluations);
+                let (y, _) = self.search(cost, &scan[i], 3.0, true, false, rng, evaluations);
+                let (y, c) = self.search(cost, &y, 1.0, true, false, rng, evaluations);
                 self.scan_facing(cost, y, c, evaluations)
             })
             .collect();
@@ -595,7 +680,7 @@ impl Tracker {
             .filter(|h| self.options.rival_frames > 0 && h.1 <= found[0].1 * margin * margin)
             .cloned();
         let mut refine = |(x, _): (Vec<f64>, f64)| {
-            let (y, c) = self.search(cost, &x, 1.0, true, rng, evaluations);
+            let (y, c) = self.search(cost, &x, 1.0, true, false, rng, evaluations);
             self.scan_facing(cost, y, c, evaluations)
         };
         let mut best = refine(found.swap_remove(0));
@@ -606,8 +691,8 @@ impl Tracker {
             std::mem::swap(&mut best, &mut other);
         }
         let rival = (other.1 <= best.1 * margin).then(|| Rival {
-            history: vec![other.0],
-            frames: 0,
+            path: vec![other.0],
+            estimate_path: vec![best.0.clone()],
             cost: other.1,
             estimate_cost: best.1,
         });
@@ -655,6 +740,14 @@ impl Tracker {
         let fit = (1.0 - terms.silhouette / self.options.lost_silhouette).clamp(0.0, 1.0);
         vec![fit; self.body.skeleton().joints().len()]
     }
+}
+
+/// The largest difference between two parameter vectors (degrees, where only angles differ).
+fn max_difference(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
 }
 
 /// Appends a frame's parameters to a history of the last two.

@@ -253,6 +253,22 @@ impl Space {
         vec![0.0; self.dofs.len()]
     }
 
+    /// `x` with part `to` in the pose of part `from` mirrored in the pelvis's sagittal plane (the
+    /// arms or the legs; see [`Space::exchange_legs`] for the signs); `from` and the rest stay.
+    /// Clamped into the limits.
+    pub fn mirror_onto(&self, x: &[f64], from: Part, to: Part) -> Vec<f64> {
+        let mut y = x.to_vec();
+        for (&f, &t) in self.of_part(from).iter().zip(&self.of_part(to)) {
+            debug_assert_eq!(
+                self.dofs[f].name.split_once('_').map(|p| p.1),
+                self.dofs[t].name.split_once('_').map(|p| p.1)
+            );
+            y[t] = self.mirror_sign(f) * x[f];
+        }
+        self.clamp(&mut y);
+        y
+    }
+
     /// `x` with the legs exchanged: the left leg takes the right leg's pose mirrored in the
     /// pelvis's sagittal plane and the other way round; torso, arms and head stay. The skeleton's
     /// sides differ by the sign of the lateral axis x, so mirroring keeps a rotation about x (a
@@ -266,16 +282,22 @@ impl Space {
                 self.dofs[l].name.trim_start_matches("left_"),
                 self.dofs[r].name.trim_start_matches("right_")
             );
-            let sign = if self.dofs[l].name.ends_with(".x") {
-                1.0
-            } else {
-                -1.0
-            };
+            let sign = self.mirror_sign(l);
             y[l] = sign * x[r];
             y[r] = sign * x[l];
         }
         self.clamp(&mut y);
         y
+    }
+
+    /// How parameter `d` of a limb maps onto the other side's: the skeleton's sides differ by the
+    /// sign of the lateral axis x, so a rotation about x is kept and one about y or z negated.
+    fn mirror_sign(&self, d: usize) -> f64 {
+        if self.dofs[d].name.ends_with(".x") {
+            1.0
+        } else {
+            -1.0
+        }
     }
 }
 
@@ -313,7 +335,7 @@ mod tests {
     }
 
     #[test]
-    fn exchanging_the_legs_mirrors_each_onto_the_other_side() {
+    fn exchanging_the_legs_and_mirroring_an_arm_put_each_on_the_other_side() {
         let body = BodyModel::new(&Proportions::default()).unwrap();
         let space = Space::new(&body);
         let at = |name: &str| space.dofs().iter().position(|d| d.name == name).unwrap();
@@ -333,6 +355,8 @@ mod tests {
             ("right_knee.x", 45.0),
             ("right_ankle.x", -5.0),
             ("left_shoulder.x", 30.0),
+            ("left_shoulder.z", -40.0),
+            ("left_elbow.z", -30.0),
         ] {
             x[at(name)] = v;
         }
@@ -367,6 +391,18 @@ mod tests {
         let back = space.exchange_legs(&y);
         for (a, b) in x.iter().zip(&back) {
             assert!((a - b).abs() < 1e-12);
+        }
+        // The right arm put in the left arm's pose, mirrored; the left arm and the rest stay.
+        let z = local(&space.mirror_onto(&x, Part::LeftArm, Part::RightArm));
+        for (l, r) in [
+            (J::LEFT_FORE_ARM, J::RIGHT_FORE_ARM),
+            (J::LEFT_HAND, J::RIGHT_HAND),
+        ] {
+            assert!((z[r] - mirrored(&before[l])).norm() < 1e-9, "joint {r}");
+            assert!((z[l] - before[l]).norm() < 1e-12, "joint {l}");
+        }
+        for j in [J::LEFT_FOOT, J::RIGHT_FOOT, J::HEAD] {
+            assert!((z[j] - before[j]).norm() < 1e-12, "joint {j}");
         }
     }
 }

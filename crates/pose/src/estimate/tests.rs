@@ -6,7 +6,7 @@ use nalgebra::Point3;
 use vision::raster;
 
 use super::cost::{CostWeights, FrameCost, Scratch, View, ViewObservation};
-use super::params::Space;
+use super::params::{Part, Space};
 use super::topo::{TopoFrame, TopoModel};
 use super::{Tracker, TrackerOptions};
 use crate::Proportions;
@@ -230,7 +230,7 @@ fn a_restored_tracker_continues_bit_for_bit() {
 
     let mut first = Tracker::new(body.clone(), cams.clone(), options.clone()).unwrap();
     let mut resumed: Vec<_> = obs[..2].iter().map(|o| first.track(o, None)).collect();
-    assert!(first.state().rival.is_some_and(|r| r.frames == 1));
+    assert!(first.state().rival.is_some_and(|r| r.path.len() == 2));
     let saved = serde_json::to_string(&first.state()).unwrap();
     drop(first);
     let mut second = Tracker::new(body.clone(), cams.clone(), options).unwrap();
@@ -249,16 +249,24 @@ fn a_restored_tracker_continues_bit_for_bit() {
         rival: None,
     };
     assert!(second.restore(bad).is_err());
-    let bad_rival = super::TrackerState {
+    let rival = |path: Vec<Vec<f64>>, estimate_path: Vec<Vec<f64>>| super::TrackerState {
         rival: Some(super::Rival {
-            history: vec![vec![0.0; 3]],
-            frames: 0,
+            path,
+            estimate_path,
             cost: 0.0,
             estimate_cost: 0.0,
         }),
         ..before.clone()
     };
-    assert!(second.restore(bad_rival).is_err());
+    let n = second.space().len();
+    for (path, estimate_path) in [
+        (vec![vec![0.0; 3]], vec![vec![0.0; 3]]),
+        (vec![vec![0.0; n]; 2], vec![vec![0.0; n]]),
+        (vec![], vec![]),
+        (vec![vec![0.0; n]; 9], vec![vec![0.0; n]; 9]),
+    ] {
+        assert!(second.restore(rival(path, estimate_path)).is_err());
+    }
     assert_eq!(second.state(), before);
 }
 
@@ -291,8 +299,8 @@ fn the_rival_facing_takes_over_when_it_explains_the_frames_better() {
         let mut state = tracker.state();
         state.history = vec![turned(f - 2), turned(f - 1)];
         state.rival = rival.then(|| super::Rival {
-            history: vec![params(f - 2), params(f - 1)],
-            frames: 1,
+            path: vec![params(f - 2), params(f - 1)],
+            estimate_path: state.history.clone(),
             cost: 0.1,
             estimate_cost: 0.1,
         });
@@ -301,16 +309,24 @@ fn the_rival_facing_takes_over_when_it_explains_the_frames_better() {
         assert!(!est.initialised);
         (
             mpjpe_mm(&body, &est.channels, &truth),
+            est.revises,
             tracker.state().rival,
         )
     };
-    let (with, rival) = track_from_the_wrong_facing(true);
-    let (without, _) = track_from_the_wrong_facing(false);
+    let (with, revises, rival) = track_from_the_wrong_facing(true);
+    let (without, unrevised, _) = track_from_the_wrong_facing(false);
     eprintln!("MPJPE from the wrong facing: {with:.1} mm with the rival, {without:.1} without");
     assert!(
         with < 20.0 && without > 150.0,
         "{with:.1} vs {without:.1} mm"
     );
+    // The frames reported before are revised to the rival's path: the right facing.
+    assert_eq!(revises.len(), 2);
+    for (k, channels) in revises.iter().enumerate() {
+        let e = mpjpe_mm(&body, channels, motion.channels(f - 2 + k).unwrap());
+        assert!(e < 1.0, "revised frame {}: {e:.2} mm", f - 2 + k);
+    }
+    assert!(unrevised.is_empty());
     // Far behind now, the wrong facing is dropped.
     assert!(rival.is_none(), "{rival:?}");
 }
@@ -389,6 +405,60 @@ fn the_leg_exchange_puts_swapped_legs_back() {
     eprintln!("MPJPE from swapped legs: {with:.1} mm with the exchange, {without:.1} without");
     assert!(
         with < 15.0 && without > 100.0,
+        "{with:.1} vs {without:.1} mm"
+    );
+}
+
+/// A tracker that lost an arm (the right arm held at the far end of its limits while the dancer
+/// swings both arms forward and up in a jump) gets it back by mirroring the other arm, and
+/// searching from where it went wrong does not.
+#[test]
+fn the_arm_mirror_brings_a_lost_arm_back() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let space = Space::new(&body);
+    let motion = phrase(&body, Phrase::Jump, &Variation::default());
+    let f = 36;
+    let params = |f: usize| space.from_frame(motion.channels(f).unwrap());
+    let lost = |f: usize| {
+        let mut x = params(f);
+        for d in space.of_part(Part::RightArm) {
+            let dof = &space.dofs()[d];
+            x[d] = if x[d] > 0.5 * (dof.lo + dof.hi) {
+                dof.lo
+            } else {
+                dof.hi
+            };
+        }
+        x
+    };
+    let (truth_x, lost_x) = (params(f), lost(f));
+    let gap = truth_x
+        .iter()
+        .zip(&lost_x)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(gap > 45.0, "the arm is far out: {gap:.0}°");
+    let truth = motion.channels(f).unwrap().to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let error_with = |mirror: bool| {
+        let defaults = TrackerOptions::default();
+        let options = TrackerOptions {
+            arm_mirror: defaults.arm_mirror.filter(|_| mirror),
+            ..defaults
+        };
+        let mut tracker = Tracker::new(body.clone(), cams.clone(), options).unwrap();
+        let mut state = tracker.state();
+        state.history = vec![lost(f - 2), lost(f - 1)];
+        tracker.restore(state).unwrap();
+        let est = tracker.track(&obs, None);
+        assert!(!est.initialised);
+        mpjpe_mm(&body, &est.channels, &truth)
+    };
+    let (with, without) = (error_with(true), error_with(false));
+    eprintln!("MPJPE from a lost arm: {with:.1} mm with the mirror, {without:.1} without");
+    assert!(
+        with < 15.0 && without > 30.0,
         "{with:.1} vs {without:.1} mm"
     );
 }
