@@ -153,7 +153,8 @@ pub struct FrameEstimate {
 }
 
 /// All that carries over from one frame to the next inside a [`Tracker`]: its generator, the
-/// last two frames' parameters (the temporal prior) and the rival's, if one is in the running.
+/// last two frames' parameters (the temporal prior) and, while a rival is in the running, its
+/// path and the estimate's since the initialisation.
 /// Everything else a tracker holds is made from its body, cameras and options. A tracker given
 /// the state another had after frame `k` ([`Tracker::restore`]) estimates frame `k + 1` onwards
 /// exactly as that one would have, bit for bit: this is what lets a long estimation stop and
