@@ -891,11 +891,7 @@ impl<'t> Estimation<'t> {
         }
         // The rival's revisions applied and the frames smoothed over time; the report keeps
         // each frame as it was tracked.
-        let settled = pose::estimate::settle(&frames, self.settings.smoothing_frames);
-        let mut values = Vec::with_capacity(settled.iter().map(Vec::len).sum());
-        for c in &settled {
-            values.extend_from_slice(c);
-        }
+        let values = pose::estimate::settle(&frames, self.settings.smoothing_frames).concat();
         let motion = Motion::new(
             self.tracker.body().skeleton().clone(),
             self.observer.take.fps,

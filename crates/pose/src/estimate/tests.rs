@@ -43,6 +43,24 @@ fn observe(body: &BodyModel, cams: &[vision::Camera], frame: &[f64]) -> Vec<View
         .collect()
 }
 
+/// One frame tracked by a tracker with `options` that comes to it with `history` (the
+/// parameters of the two frames before), with no rival in the running.
+fn track_after(
+    body: &BodyModel,
+    cams: &[vision::Camera],
+    options: TrackerOptions,
+    history: Vec<Vec<f64>>,
+    obs: &[ViewObservation],
+) -> super::FrameEstimate {
+    let mut tracker = Tracker::new(body.clone(), cams.to_vec(), options).unwrap();
+    let mut state = tracker.state();
+    state.history = history;
+    tracker.restore(state).unwrap();
+    let est = tracker.track(obs, None);
+    assert!(!est.initialised);
+    est
+}
+
 fn mpjpe_mm(body: &BodyModel, a: &[f64], b: &[f64]) -> f64 {
     let sk = body.skeleton();
     let (fa, fb) = (sk.forward_kinematics(a), sk.forward_kinematics(b));
@@ -393,12 +411,7 @@ fn the_leg_exchange_puts_swapped_legs_back() {
             leg_exchange: defaults.leg_exchange.filter(|_| exchange),
             ..defaults
         };
-        let mut tracker = Tracker::new(body.clone(), cams.clone(), options).unwrap();
-        let mut state = tracker.state();
-        state.history = history.clone();
-        tracker.restore(state).unwrap();
-        let est = tracker.track(&obs, None);
-        assert!(!est.initialised);
+        let est = track_after(&body, &cams, options, history.clone(), &obs);
         mpjpe_mm(&body, &est.channels, &truth)
     };
     let (with, without) = (error_with(true), error_with(false));
@@ -447,12 +460,7 @@ fn the_arm_mirror_brings_a_lost_arm_back() {
             arm_mirror: defaults.arm_mirror.filter(|_| mirror),
             ..defaults
         };
-        let mut tracker = Tracker::new(body.clone(), cams.clone(), options).unwrap();
-        let mut state = tracker.state();
-        state.history = vec![lost(f - 2), lost(f - 1)];
-        tracker.restore(state).unwrap();
-        let est = tracker.track(&obs, None);
-        assert!(!est.initialised);
+        let est = track_after(&body, &cams, options, vec![lost(f - 2), lost(f - 1)], &obs);
         mpjpe_mm(&body, &est.channels, &truth)
     };
     let (with, without) = (error_with(true), error_with(false));
