@@ -1,7 +1,9 @@
 //! Bearer-token authentication and scope checks, as extractors.
 //!
 //! A handler states the scope it needs by its argument type: [`Read`], [`Upload`] or
-//! [`Admin`]. The secret is hashed and looked up by the store; it never reaches a log.
+//! [`Admin`]; one on the upload path, where every round trip delays the bytes, checks it with
+//! [`authorize_while`] alongside its first read instead. The secret is hashed and looked up
+//! by the store; it never reaches a log.
 
 use axum::extract::FromRequestParts;
 use axum::http::request::Parts;
@@ -55,6 +57,21 @@ async fn authorize(parts: &Parts, state: &AppState, required: Scope) -> Result<A
     Ok(Actor {
         id: token.id.to_string(),
     })
+}
+
+/// Checks that the request's token grants `required` while `lookup` runs, for a handler
+/// whose first step is a read that does not depend on who asks: the two database round trips
+/// then overlap instead of queueing (measured on a tus PATCH, where they precede every
+/// chunk's first byte). `lookup` must have no side effects, since it also runs for requests
+/// that turn out to be refused; its result is then dropped and the answer is the refusal.
+pub async fn authorize_while<T>(
+    parts: &Parts,
+    state: &AppState,
+    required: Scope,
+    lookup: impl Future<Output = T>,
+) -> Result<(Actor, T), ApiError> {
+    let (actor, found) = tokio::join!(authorize(parts, state, required), lookup);
+    Ok((actor?, found))
 }
 
 fn unauthorized(detail: &str) -> ApiError {

@@ -11,7 +11,7 @@ use std::time::{Duration, SystemTime};
 
 use axum::Router;
 use axum::body::Body;
-use axum::extract::{Request, State};
+use axum::extract::{FromRequestParts as _, Request, State};
 use axum::http::{HeaderMap, HeaderName, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
@@ -20,10 +20,10 @@ use blob::{BlobError, Sha256Digest, UploadId};
 use futures_util::StreamExt;
 use sha2::{Digest, Sha256};
 use store::model::{AssetData, AssetKind, check_file_name};
-use store::{FieldError, NewUpload, StoreError};
+use store::{FieldError, NewUpload, Scope, StoreError};
 use uuid::Uuid;
 
-use super::auth::{Read, Upload};
+use super::auth::{Read, Upload, authorize_while};
 use super::error::{ApiError, ApiResult};
 use super::extract::{ApiPath, ApiQuery};
 use crate::state::AppState;
@@ -362,16 +362,7 @@ async fn create(
     let has_body = header_str(&headers, &header::CONTENT_TYPE)
         .is_some_and(|c| c.starts_with(OFFSET_OCTET_STREAM));
     if has_body {
-        let outcome = receive(
-            &state,
-            &actor.id,
-            upload.id,
-            0,
-            length,
-            &headers,
-            request.into_body(),
-        )
-        .await?;
+        let outcome = receive(&state, &actor.id, &upload, 0, &headers, request.into_body()).await?;
         outcome.decorate(&mut response);
     } else if length == 0 {
         let outcome = finish_upload(&state, &actor.id, upload.id, 0).await?;
@@ -385,16 +376,26 @@ async fn create(
 }
 
 async fn load_live(state: &AppState, id: Uuid) -> ApiResult<store::Upload> {
-    let upload = state.store.get_upload(id).await.map_err(|e| match e {
+    let upload = known(id, state.store.get_upload(id).await)?;
+    live(state, upload).await
+}
+
+/// The upload of a row read by `get_upload`; 404 for an unknown id.
+fn known(id: Uuid, row: Result<store::Upload, StoreError>) -> ApiResult<store::Upload> {
+    row.map_err(|e| match e {
         StoreError::NotFound { .. } => ApiError::not_found(format!("upload {id} does not exist")),
         other => other.into(),
-    })?;
+    })
+}
+
+/// `upload` after recovering a publish an earlier run did not record; 410 once it expired.
+async fn live(state: &AppState, upload: store::Upload) -> ApiResult<store::Upload> {
     let upload = recover_published(state, upload).await?;
     if upload.asset_id.is_none() && upload.expires_at.0 < store::now_ms() {
         return Err(ApiError::new(
             StatusCode::GONE,
             "upload-expired",
-            format!("upload {id} has expired; start a new one"),
+            format!("upload {} has expired; start a new one", upload.id),
         ));
     }
     Ok(upload)
@@ -514,14 +515,20 @@ async fn status(
     Ok(axum::Json(serde_json::json!({ "upload": upload, "offset": offset })).into_response())
 }
 
-/// `PATCH /api/v1/uploads/{id}`: appends the body at `Upload-Offset`.
-async fn append(
-    State(state): State<AppState>,
-    Upload(actor): Upload,
-    ApiPath(id): ApiPath<Uuid>,
-    request: Request,
-) -> ApiResult<Response> {
-    let headers = request.headers().clone();
+/// `PATCH /api/v1/uploads/{id}`: appends the body at `Upload-Offset`. Needs `upload`; the
+/// token check runs alongside the read of the upload's row (see [`authorize_while`]).
+async fn append(State(state): State<AppState>, request: Request) -> ApiResult<Response> {
+    let (mut parts, body) = request.into_parts();
+    let id = ApiPath::<Uuid>::from_request_parts(&mut parts, &state).await;
+    let db = &state.store;
+    let lookup = async move {
+        let ApiPath(id) = id?;
+        Ok::<_, ApiError>((id, db.get_upload(id).await))
+    };
+    // A refused token answers before a malformed id does, as with the extractors.
+    let (actor, found) = authorize_while(&parts, &state, Scope::Upload, lookup).await?;
+    let (id, row) = found?;
+    let headers = parts.headers;
     require_tus(&headers).map_err(tus_error)?;
     let content_type = header_str(&headers, &header::CONTENT_TYPE).unwrap_or("");
     if !content_type.starts_with(OFFSET_OCTET_STREAM) {
@@ -545,26 +552,17 @@ async fn append(
                 "Upload-Offset must be a non-negative integer",
             ))
         })?;
-    let upload = load_live(&state, id).await.map_err(tus_error)?;
-    if upload.asset_id.is_some() {
-        return Err(tus_error(ApiError::conflict(
-            "offset-mismatch",
-            format!(
-                "upload {id} is complete; {} bytes are stored",
-                upload.length
-            ),
-        )));
+    let mut upload = known(id, row).map_err(tus_error)?;
+    // A missing upload file is what shows a publish an earlier run did not record; the
+    // append's open notices it (see `receive`) without a file lookup of its own here, so only
+    // an expired upload takes the long way first.
+    if upload.asset_id.is_none() && upload.expires_at.0 < store::now_ms() {
+        upload = live(&state, upload).await.map_err(tus_error)?;
     }
-    let outcome = receive(
-        &state,
-        &actor.id,
-        id,
-        offset,
-        upload.length as u64,
-        &headers,
-        request.into_body(),
-    )
-    .await?;
+    if upload.asset_id.is_some() {
+        return Err(tus_error(complete(&upload)));
+    }
+    let outcome = receive(&state, &actor.id, &upload, offset, &headers, body).await?;
     let mut response = StatusCode::NO_CONTENT.into_response();
     outcome.decorate(&mut response);
     response.headers_mut().insert(
@@ -573,6 +571,17 @@ async fn append(
     );
     tus_headers(&mut response);
     Ok(response)
+}
+
+/// The answer to a PATCH on an upload that is already complete.
+fn complete(upload: &store::Upload) -> ApiError {
+    ApiError::conflict(
+        "offset-mismatch",
+        format!(
+            "upload {} is complete; {} bytes are stored",
+            upload.id, upload.length
+        ),
+    )
 }
 
 /// The result of receiving a chunk.
@@ -625,12 +634,12 @@ fn chunk_checksum(headers: &HeaderMap) -> ApiResult<Option<[u8; 32]>> {
 async fn receive(
     state: &AppState,
     actor: &str,
-    id: Uuid,
+    upload: &store::Upload,
     offset: u64,
-    length: u64,
     headers: &HeaderMap,
     body: Body,
 ) -> ApiResult<Received> {
+    let (id, length) = (upload.id, upload.length as u64);
     let expected_chunk = chunk_checksum(headers).map_err(tus_error)?;
     let remaining = length.saturating_sub(offset);
     if let Some(declared) =
@@ -650,12 +659,21 @@ async fn receive(
         )));
     };
     let blob_id = UploadId::from_uuid(id);
-    let mut file = state
-        .blobs
-        .uploads()
-        .open(&blob_id, offset)
-        .await
-        .map_err(|e| tus_error(blob_error(e)))?;
+    let mut file = match state.blobs.uploads().open(&blob_id, offset).await {
+        Ok(file) => file,
+        // The file is gone: either the upload was published by a run that died before it
+        // recorded the asset (then it is complete), or it was removed.
+        Err(e @ BlobError::UploadNotFound(_)) => {
+            let recovered = recover_published(state, upload.clone())
+                .await
+                .map_err(tus_error)?;
+            return Err(tus_error(match recovered.asset_id {
+                Some(_) => complete(&recovered),
+                None => blob_error(e),
+            }));
+        }
+        Err(e) => return Err(tus_error(blob_error(e))),
+    };
     let mut chunk_hasher = expected_chunk.map(|_| Sha256::new());
     let mut stream = body.into_data_stream();
     let mut received: u64 = 0;

@@ -601,15 +601,10 @@ async fn complete_upload_without_asset_is_finished_on_head() {
     server.stop().await;
 }
 
-/// A server that died after publishing an upload's blob but before recording its asset:
-/// the note `finalize` leaves names the blob even when the upload declared no digest.
-#[tokio::test]
-async fn published_but_unrecorded_upload_without_digest_is_recovered() {
-    let server = TestServer::start().await;
-    let tus = Tus {
-        token: server.admin.clone(),
-        server: &server,
-    };
+/// Does what a server that died after publishing an upload's blob, but before recording
+/// its asset, left behind: the blob, the note `finalize` leaves, no upload file. Returns the
+/// upload's path and its bytes.
+async fn publish_behind_the_servers_back(server: &TestServer, tus: &Tus<'_>) -> (String, Vec<u8>) {
     let take = server.take().await;
     let data = random_bytes(200_000, 7);
     let path = tus.create(&take, data.len(), None).await;
@@ -622,7 +617,6 @@ async fn published_but_unrecorded_upload_without_digest_is_recovered() {
         &data,
     )
     .unwrap();
-    // What the dead server did: finalize (publish, note, remove the file), then nothing.
     let other = blob::BlobStore::open_local(blob::StoreConfig {
         root: server.data_path().join("blobs"),
         min_free_bytes: 0,
@@ -635,6 +629,20 @@ async fn published_but_unrecorded_upload_without_digest_is_recovered() {
         .finalize(&blob::UploadId::from_uuid(id), None, None)
         .await
         .unwrap();
+    (path, data)
+}
+
+/// The note `finalize` leaves names the blob even when the upload declared no digest, so a
+/// HEAD finds the upload complete and records its asset.
+#[tokio::test]
+async fn published_but_unrecorded_upload_without_digest_is_recovered() {
+    let server = TestServer::start().await;
+    let tus = Tus {
+        token: server.admin.clone(),
+        server: &server,
+    };
+    let (path, data) = publish_behind_the_servers_back(&server, &tus).await;
+    let id = path.rsplit('/').next().unwrap();
     let r = tus.req(Method::HEAD, &path).send().await.unwrap();
     assert_eq!(r.status(), 200);
     assert_eq!(offset_of(&r), data.len() as u64);
@@ -646,5 +654,60 @@ async fn published_but_unrecorded_upload_without_digest_is_recovered() {
             .exists(),
         "the note is removed"
     );
+    server.stop().await;
+}
+
+/// A PATCH that finds the upload file gone recovers the same way (it does not look for the
+/// file before opening it): the upload is complete, so the chunk is refused with 409, and the
+/// asset is recorded.
+#[tokio::test]
+async fn patch_on_a_published_but_unrecorded_upload_finds_it_complete() {
+    let server = TestServer::start().await;
+    let tus = Tus {
+        token: server.admin.clone(),
+        server: &server,
+    };
+    let (path, data) = publish_behind_the_servers_back(&server, &tus).await;
+    let r = tus.patch(&path, 0, data[..1000].to_vec()).await;
+    assert_eq!(r.status(), StatusCode::CONFLICT);
+    let problem: Value = r.json().await.unwrap();
+    assert_eq!(problem["code"], "offset-mismatch", "{problem}");
+    assert!(
+        problem["detail"].as_str().unwrap().contains("is complete"),
+        "{problem}"
+    );
+    let r = tus.req(Method::HEAD, &path).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(offset_of(&r), data.len() as u64);
+    assert_eq!(asset_sha(&server, &r).await, sha256_hex(&data));
+    server.stop().await;
+}
+
+/// A PATCH checks its token while it reads the upload (not before), yet answers as every
+/// other route does: a refused token first, then a malformed id, then an unknown one.
+#[tokio::test]
+async fn patch_answers_a_refused_token_before_a_malformed_id() {
+    let server = TestServer::start().await;
+    let anonymous = Tus {
+        token: "orc_not-a-token".into(),
+        server: &server,
+    };
+    let admin = Tus {
+        token: server.admin.clone(),
+        server: &server,
+    };
+    let code = |r: Value| r["code"].as_str().unwrap_or_default().to_owned();
+    let r = anonymous
+        .patch("/api/v1/uploads/not-a-uuid", 0, vec![1])
+        .await;
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    let r = admin.patch("/api/v1/uploads/not-a-uuid", 0, vec![1]).await;
+    assert_eq!(r.status(), StatusCode::BAD_REQUEST);
+    assert_eq!(code(r.json().await.unwrap()), "invalid-path");
+    let missing = format!("/api/v1/uploads/{}", uuid::Uuid::now_v7());
+    let r = anonymous.patch(&missing, 0, vec![1]).await;
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    let r = admin.patch(&missing, 0, vec![1]).await;
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
     server.stop().await;
 }

@@ -102,6 +102,11 @@ impl Store {
             Backend::Sqlite => AnyPoolOptions::new()
                 // SQLite allows one writer at a time; more connections only help readers.
                 .max_connections(8)
+                // An embedded connection cannot be lost the way a socket can, so the ping
+                // sqlx sends before handing out an idle connection is a wasted round trip to
+                // the connection's worker thread: measured (`bench ingest`, probes around the
+                // token lookup of a tus PATCH) it was about half of a 0.3 ms query.
+                .test_before_acquire(false)
                 .after_connect(|conn, _meta| {
                     Box::pin(async move {
                         conn.execute(
