@@ -241,8 +241,12 @@ pub fn anneal(
             }
         }
         particles = next;
-        costs = evaluate(space, cost, &particles);
-        evaluations += particles.len();
+        // The elite's cost is known: only the others are evaluated (the same costs as evaluating
+        // all of them, one evaluation fewer per layer).
+        costs = Vec::with_capacity(particles.len());
+        costs.push(best_cost);
+        costs.extend(evaluate(space, cost, &particles[1..]));
+        evaluations += particles.len() - 1;
     }
     // The weighted mean of the last layer is often better than any single particle.
     let mut mean = best.clone();

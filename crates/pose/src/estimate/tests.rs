@@ -505,3 +505,51 @@ fn silhouette_height_is_finer_at_full_resolution() {
         "no finer at 640×480: {worst:.1?}"
     );
 }
+
+/// A fixed annealing run evaluates its first layer in full and, in every later layer, all but
+/// the elite (whose cost it already has); the cost it returns is its best pose's true cost.
+#[test]
+fn annealing_does_not_evaluate_the_elite_again() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(3, 96, 72);
+    let motion = phrase(&body, Phrase::ArmCircles, &Variation::default());
+    let truth = motion.channels(10).unwrap().to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let views: Vec<View> = cams.iter().cloned().map(View::new).collect();
+    let space = Space::new(&body);
+    let cost = FrameCost {
+        body: &body,
+        views: &views,
+        observations: &obs,
+        weights: CostWeights::default(),
+        topology: None,
+        trim_worst_view: false,
+    };
+    let dims = space.of_part(Part::LeftArm);
+    let mut start = space.from_frame(&truth);
+    for &d in &dims {
+        start[d] += 0.3;
+    }
+    space.clamp(&mut start);
+    let sigma: Vec<f64> = dims.iter().map(|&d| space.dofs()[d].sigma).collect();
+    let floor: Vec<f64> = sigma.iter().map(|s| s * 0.02).collect();
+    let shape = super::apf::Anneal {
+        particles: 30,
+        layers: 4,
+        alpha: 0.5,
+        min_improvement: None,
+        kld: None,
+    };
+    let mut rng = geometry::rng::SplitMix64::new(5);
+    let no_key = |_: &[f64]| Vec::new();
+    let r = super::apf::anneal(
+        &space, &cost, &start, &dims, &sigma, &floor, &shape, &mut rng, &no_key,
+    );
+    assert_eq!(r.layers, 4);
+    // 30 in the first layer, 29 in each of the three after it, and the final weighted mean.
+    assert_eq!(r.evaluations, 30 + 3 * 29 + 1);
+    let again = super::apf::evaluate(&space, &cost, std::slice::from_ref(&r.best))[0];
+    assert_eq!(r.best_cost, again);
+    let at_start = super::apf::evaluate(&space, &cost, std::slice::from_ref(&start))[0];
+    assert!(r.best_cost < at_start, "{} < {at_start}", r.best_cost);
+}
