@@ -170,6 +170,18 @@ pub struct TrackerState {
     pub rival: Option<Rival>,
 }
 
+/// What one frame's search is for, which decides its shape.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Sweep {
+    /// Part of an initialisation: always the adaptive search (initialisation is not what the
+    /// classic-vs-adaptive comparison measures), first diffusion `scale` × each parameter's σ,
+    /// no arm mirror.
+    Initial { scale: f64 },
+    /// Tracking from the temporal prior: adaptive or classic as the options say, at the tracking
+    /// step, with the arm mirror when `mirror_arms` (no rival facing in the running).
+    Track { mirror_arms: bool },
+}
+
 /// The hypothesis facing the other way that a tracker follows for a few frames after an
 /// initialisation (see [`TrackerOptions::rival_frames`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -404,13 +416,10 @@ impl Tracker {
         evaluations: &mut usize,
     ) -> (Vec<f64>, f64) {
         let predicted = self.predict(history);
-        let adaptive = self.options.adaptive;
         self.search(
             cost,
             &predicted,
-            1.0,
-            adaptive,
-            mirror_arms,
+            Sweep::Track { mirror_arms },
             rng,
             evaluations,
         )
@@ -431,19 +440,19 @@ impl Tracker {
         x
     }
 
-    /// One frame's search from `start`, with the first diffusion scaled by `scale`, and the arm
-    /// mirror when `mirror_arms` (tracking, with no rival facing in the running).
-    #[allow(clippy::too_many_arguments)]
+    /// One frame's search from `start`, shaped by what it is for (`sweep`).
     fn search(
         &self,
         cost: &FrameCost<'_>,
         start: &[f64],
-        scale: f64,
-        adaptive: bool,
-        mirror_arms: bool,
+        sweep: Sweep,
         rng: &mut SplitMix64,
         evaluations: &mut usize,
     ) -> (Vec<f64>, f64) {
+        let (scale, adaptive, mirror_arms) = match sweep {
+            Sweep::Initial { scale } => (scale, true, false),
+            Sweep::Track { mirror_arms } => (1.0, self.options.adaptive, mirror_arms),
+        };
         let space = &self.space;
         let sigma_of = |dims: &[usize], s: f64| -> Vec<f64> {
             dims.iter().map(|&d| space.dofs()[d].sigma * s).collect()
@@ -639,7 +648,7 @@ impl Tracker {
         }
         let Some(yaw) = self.yaw else {
             return (
-                self.search(cost, &base, 3.0, true, false, rng, evaluations),
+                self.search(cost, &base, Sweep::Initial { scale: 3.0 }, rng, evaluations),
                 None,
             );
         };
@@ -662,8 +671,14 @@ impl Tracker {
                 let i = (9 * k..9 * k + 9)
                     .min_by(|&a, &b| scanned[a].total_cmp(&scanned[b]))
                     .expect("nine facings a direction");
-                let (y, _) = self.search(cost, &scan[i], 3.0, true, false, rng, evaluations);
-                let (y, c) = self.search(cost, &y, 1.0, true, false, rng, evaluations);
+                let (y, _) = self.search(
+                    cost,
+                    &scan[i],
+                    Sweep::Initial { scale: 3.0 },
+                    rng,
+                    evaluations,
+                );
+                let (y, c) = self.search(cost, &y, Sweep::Initial { scale: 1.0 }, rng, evaluations);
                 self.scan_facing(cost, y, c, evaluations)
             })
             .collect();
@@ -681,7 +696,7 @@ impl Tracker {
             .filter(|h| self.options.rival_frames > 0 && h.1 <= found[0].1 * margin * margin)
             .cloned();
         let mut refine = |(x, _): (Vec<f64>, f64)| {
-            let (y, c) = self.search(cost, &x, 1.0, true, false, rng, evaluations);
+            let (y, c) = self.search(cost, &x, Sweep::Initial { scale: 1.0 }, rng, evaluations);
             self.scan_facing(cost, y, c, evaluations)
         };
         let mut best = refine(found.swap_remove(0));
