@@ -582,11 +582,12 @@ pub struct BenchArgs {
     pub database_url: Option<String>,
 }
 
-/// `--smooth`: a σ in frames between 0 and 10.
+/// `--smooth`: a σ in frames between 0 and [`pose::estimate::MAX_SMOOTHING_FRAMES`].
 fn parse_smoothing(s: &str) -> Result<f64, String> {
+    let most = pose::estimate::MAX_SMOOTHING_FRAMES;
     match s.parse::<f64>() {
-        Ok(v) if (0.0..=10.0).contains(&v) => Ok(v),
-        Ok(_) => Err("must be between 0 and 10 (frames)".into()),
+        Ok(v) if (0.0..=most).contains(&v) => Ok(v),
+        Ok(_) => Err(format!("must be between 0 and {most} (frames)")),
         Err(e) => Err(format!("not a number: {e}")),
     }
 }

@@ -388,10 +388,15 @@ fn known(id: Uuid, row: Result<store::Upload, StoreError>) -> ApiResult<store::U
     })
 }
 
+/// Whether `upload` is unfinished and past its expiry.
+fn expired(upload: &store::Upload) -> bool {
+    upload.asset_id.is_none() && upload.expires_at.0 < store::now_ms()
+}
+
 /// `upload` after recovering a publish an earlier run did not record; 410 once it expired.
 async fn live(state: &AppState, upload: store::Upload) -> ApiResult<store::Upload> {
     let upload = recover_published(state, upload).await?;
-    if upload.asset_id.is_none() && upload.expires_at.0 < store::now_ms() {
+    if expired(&upload) {
         return Err(ApiError::new(
             StatusCode::GONE,
             "upload-expired",
@@ -556,7 +561,7 @@ async fn append(State(state): State<AppState>, request: Request) -> ApiResult<Re
     // A missing upload file is what shows a publish an earlier run did not record; the
     // append's open notices it (see `receive`) without a file lookup of its own here, so only
     // an expired upload takes the long way first.
-    if upload.asset_id.is_none() && upload.expires_at.0 < store::now_ms() {
+    if expired(&upload) {
         upload = live(&state, upload).await.map_err(tus_error)?;
     }
     if upload.asset_id.is_some() {

@@ -146,10 +146,11 @@ impl EstimateParams {
                 "must be between 1 and 10000",
             ));
         }
-        if !(0.0..=10.0).contains(&self.smoothing_frames) {
+        let most = pose::estimate::MAX_SMOOTHING_FRAMES;
+        if !(0.0..=most).contains(&self.smoothing_frames) {
             e.push(FieldError::new(
                 "/smoothing_frames",
-                "must be between 0 and 10 (frames)",
+                format!("must be between 0 and {most} (frames)"),
             ));
         }
         if self.interrupt_after_chunks == Some(0) {

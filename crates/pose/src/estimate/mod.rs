@@ -27,7 +27,7 @@ use crate::skeleton::joint as J;
 use apf::{Anneal, Kld, anneal};
 use cost::{CostWeights, FrameCost, Scratch, Terms, View, ViewObservation};
 use params::{Part, Space};
-pub use settle::{SMOOTHING_FRAMES, settle};
+pub use settle::{MAX_SMOOTHING_FRAMES, SMOOTHING_FRAMES, settle};
 use topo::{TopoFrame, TopoModel};
 
 /// How the tracker searches.

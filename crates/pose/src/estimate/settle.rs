@@ -16,6 +16,9 @@ use super::FrameEstimate;
 /// The default σ of [`settle`], in frames.
 pub const SMOOTHING_FRAMES: f64 = 1.2;
 
+/// The largest σ the CLI and the estimate job accept, in frames (a wider kernel only blurs).
+pub const MAX_SMOOTHING_FRAMES: f64 = 10.0;
+
 /// The channel frames of `frames` (a whole estimation, in order): revisions applied, then
 /// smoothed by a Gaussian of `sigma_frames` (0: not smoothed) within each run from one
 /// initialisation. A revision reaching before the frame it was initialised at (which the tracker
