@@ -58,6 +58,16 @@ pub struct Anneal {
     pub kld: Option<Kld>,
 }
 
+/// Where a run starts: a parameter vector and, when the caller already has it, its cost (the best
+/// of the search before, handed on: it need not be evaluated again).
+#[derive(Debug, Clone, Copy)]
+pub struct Start<'a> {
+    /// The parameters.
+    pub x: &'a [f64],
+    /// Their cost against this frame, if known.
+    pub cost: Option<f64>,
+}
+
 /// What a run found.
 #[derive(Debug, Clone)]
 pub struct Annealed {
@@ -131,14 +141,14 @@ fn systematic(weights: &[f64], n: usize, rng: &mut SplitMix64) -> Vec<usize> {
     out
 }
 
-/// Runs one annealing over parameters `dims` of `start` (the others stay as they are), with first
+/// Runs one annealing over parameters `dims` of `start.x` (the others stay as they are), with first
 /// diffusion `sigma` (per entry of `dims`) and floor `sigma_min`. `key` maps a parameter vector to
 /// the reduced key KLD-sampling bins on (only called when `shape.kld` is set).
 #[allow(clippy::too_many_arguments)]
 pub fn anneal(
     space: &Space,
     cost: &FrameCost<'_>,
-    start: &[f64],
+    start: Start<'_>,
     dims: &[usize],
     sigma: &[f64],
     sigma_min: &[f64],
@@ -154,15 +164,22 @@ pub fn anneal(
     };
     // Layer 1: the start itself (so a run never ends worse than it began) and N − 1 diffused copies.
     let mut particles: Vec<Vec<f64>> = Vec::with_capacity(shape.particles);
-    particles.push(start.to_vec());
+    particles.push(start.x.to_vec());
     while particles.len() < shape.particles.max(2) {
-        let mut x = start.to_vec();
+        let mut x = start.x.to_vec();
         diffuse(&mut x, sigma, rng);
         particles.push(x);
     }
-    let mut costs = evaluate(space, cost, &particles);
-    let mut evaluations = particles.len();
-    let (mut best, mut best_cost) = (start.to_vec(), f64::INFINITY);
+    let (mut costs, mut evaluations) = match start.cost {
+        Some(c) => {
+            let mut costs = Vec::with_capacity(particles.len());
+            costs.push(c);
+            costs.extend(evaluate(space, cost, &particles[1..]));
+            (costs, particles.len() - 1)
+        }
+        None => (evaluate(space, cost, &particles), particles.len()),
+    };
+    let (mut best, mut best_cost) = (start.x.to_vec(), f64::INFINITY);
     let mut spread = sigma.to_vec();
     let mut layers = 0;
     let mut weights = Vec::new();

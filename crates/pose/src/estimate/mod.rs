@@ -24,7 +24,7 @@ use nalgebra::{Point2, Point3, Vector3};
 
 use crate::body::BodyModel;
 use crate::skeleton::joint as J;
-use apf::{Anneal, Kld, anneal};
+use apf::{Anneal, Kld, Start, anneal};
 use cost::{CostWeights, FrameCost, Scratch, Terms, View, ViewObservation};
 use params::{Part, Space};
 pub use settle::{MAX_SMOOTHING_FRAMES, SMOOTHING_FRAMES, settle};
@@ -469,8 +469,12 @@ impl Tracker {
                 min_improvement: None,
                 kld: None,
             };
+            let from = Start {
+                x: start,
+                cost: None,
+            };
             let r = anneal(
-                space, cost, start, &dims, &sigma, &floor, &shape, rng, &no_key,
+                space, cost, from, &dims, &sigma, &floor, &shape, rng, &no_key,
             );
             *evaluations += r.evaluations;
             return (r.best, r.best_cost);
@@ -498,9 +502,14 @@ impl Tracker {
                     from[yaw] += off;
                 }
                 space.clamp(&mut from);
+                // The previous part's best is where this one starts: its cost is known.
+                let known = (c.is_finite() && from == x).then_some(c);
                 let r = self.anneal_part(
                     cost,
-                    &from,
+                    Start {
+                        x: &from,
+                        cost: known,
+                    },
                     part,
                     scale,
                     particles,
@@ -527,7 +536,10 @@ impl Tracker {
                 for part in [Part::LeftLeg, Part::RightLeg] {
                     let r = self.anneal_part(
                         cost,
-                        &y,
+                        Start {
+                            x: &y,
+                            cost: cy.is_finite().then_some(cy),
+                        },
                         part,
                         scale,
                         exchange.particles,
@@ -557,8 +569,16 @@ impl Tracker {
             ] {
                 let y = space.mirror_onto(&x, from, to);
                 if max_difference(&x, &y) >= mirror.min_difference_deg {
-                    let r =
-                        self.anneal_part(cost, &y, to, scale, mirror.particles, mirror.layers, rng);
+                    let from = Start { x: &y, cost: None };
+                    let r = self.anneal_part(
+                        cost,
+                        from,
+                        to,
+                        scale,
+                        mirror.particles,
+                        mirror.layers,
+                        rng,
+                    );
                     *evaluations += r.evaluations;
                     if r.best_cost < c {
                         (x, c) = (r.best, r.best_cost);
@@ -576,7 +596,7 @@ impl Tracker {
     fn anneal_part(
         &self,
         cost: &FrameCost<'_>,
-        from: &[f64],
+        from: Start<'_>,
         part: Part,
         scale: f64,
         particles: usize,

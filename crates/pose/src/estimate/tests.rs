@@ -507,9 +507,10 @@ fn silhouette_height_is_finer_at_full_resolution() {
 }
 
 /// A fixed annealing run evaluates its first layer in full and, in every later layer, all but
-/// the elite (whose cost it already has); the cost it returns is its best pose's true cost.
+/// the elite (whose cost it already has); the cost it returns is its best pose's true cost. A
+/// start whose cost is known is not evaluated either.
 #[test]
-fn annealing_does_not_evaluate_the_elite_again() {
+fn annealing_does_not_evaluate_known_costs_again() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
     let cams = cameras(3, 96, 72);
     let motion = phrase(&body, Phrase::ArmCircles, &Variation::default());
@@ -542,8 +543,12 @@ fn annealing_does_not_evaluate_the_elite_again() {
     };
     let mut rng = geometry::rng::SplitMix64::new(5);
     let no_key = |_: &[f64]| Vec::new();
+    let from = super::apf::Start {
+        x: &start,
+        cost: None,
+    };
     let r = super::apf::anneal(
-        &space, &cost, &start, &dims, &sigma, &floor, &shape, &mut rng, &no_key,
+        &space, &cost, from, &dims, &sigma, &floor, &shape, &mut rng, &no_key,
     );
     assert_eq!(r.layers, 4);
     // 30 in the first layer, 29 in each of the three after it, and the final weighted mean.
@@ -552,4 +557,16 @@ fn annealing_does_not_evaluate_the_elite_again() {
     assert_eq!(r.best_cost, again);
     let at_start = super::apf::evaluate(&space, &cost, std::slice::from_ref(&start))[0];
     assert!(r.best_cost < at_start, "{} < {at_start}", r.best_cost);
+    // Given the start's cost, as the hierarchical search hands on a part's best to the next
+    // part, the run is the same with one evaluation fewer.
+    let known = super::apf::Start {
+        x: &start,
+        cost: Some(at_start),
+    };
+    let mut rng = geometry::rng::SplitMix64::new(5);
+    let k = super::apf::anneal(
+        &space, &cost, known, &dims, &sigma, &floor, &shape, &mut rng, &no_key,
+    );
+    assert_eq!(k.evaluations, r.evaluations - 1);
+    assert_eq!((k.best, k.best_cost), (r.best, r.best_cost));
 }
