@@ -1058,7 +1058,7 @@ pub fn weights_without(base: CostWeights, without: &[String]) -> anyhow::Result<
     Ok(w)
 }
 
-/// Writes the motion JSON and, beside it, `NAME.report.json` with a confidence per frame and joint (today the same for every joint of a frame),
+/// Writes the motion JSON and, beside it, `NAME.report.json` with a confidence per frame and joint,
 /// evaluations and cost terms.
 pub fn write_outputs(out: &Path, est: &Estimated, settings: &Settings) -> anyhow::Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {

@@ -357,6 +357,52 @@ impl FrameCost<'_> {
         t
     }
 
+    /// Per capsule of the body's proxy (in [`BodyModel::proxy_spec`] order) posed by channel frame
+    /// `s.frame`: the share of its pixels, drawn alone, that fall on the observed silhouette, the
+    /// median over the views that see it (None where none does). Robust to one view in which a
+    /// prop hides the limb; a limb drawn off the performer in most views scores low.
+    pub fn capsule_support(&self, s: &mut Scratch) -> Vec<Option<f64>> {
+        let sk = self.body.skeleton();
+        sk.forward_kinematics_into(&s.frame, &mut s.fk);
+        self.body.proxy_into(&s.fk, &mut s.capsules);
+        let mut shares = Vec::with_capacity(self.views.len());
+        (0..s.capsules.len())
+            .map(|k| {
+                shares.clear();
+                for (view, obs) in self.views.iter().zip(self.observations) {
+                    let one = std::slice::from_ref(&s.capsules[k]);
+                    let Ok(Some([x0, y0, x1, y1])) = vision::raster::capsule_silhouette_box_into(
+                        &view.camera,
+                        &view.rays,
+                        one,
+                        &mut s.mask,
+                    ) else {
+                        continue;
+                    };
+                    let w = s.mask.width() as usize;
+                    let (mut area, mut on) = (0u32, 0u32);
+                    for y in y0..=y1 {
+                        let row = y * w + x0..y * w + x1 + 1;
+                        for (&m, &o) in s.mask.data()[row.clone()].iter().zip(&obs.silhouette[row])
+                        {
+                            area += u32::from(m);
+                            on += u32::from(m & o);
+                        }
+                    }
+                    if area > 0 {
+                        shares.push(f64::from(on) / f64::from(area));
+                    }
+                }
+                shares.sort_by(f64::total_cmp);
+                match shares.len() {
+                    0 => None,
+                    n if n % 2 == 1 => Some(shares[n / 2]),
+                    n => Some(0.5 * (shares[n / 2 - 1] + shares[n / 2])),
+                }
+            })
+            .collect()
+    }
+
     /// The weighted total of [`FrameCost::terms`].
     pub fn cost(&self, s: &mut Scratch) -> f64 {
         self.terms(s).total(&self.weights)

@@ -390,7 +390,7 @@ impl Tracker {
             }
         }
         self.rng = rng;
-        let confidence = self.confidence(&terms);
+        let confidence = self.confidence(&cost, &x, &terms);
         push_frame(&mut self.history, x.clone());
         let mut channels = Vec::new();
         self.space.to_frame(&x, &mut channels);
@@ -770,11 +770,36 @@ impl Tracker {
         (x, c)
     }
 
-    /// Confidence per joint from how well the estimate explains the silhouettes: one value for the
-    /// frame, given to every joint (the particle spread per part would tell joints apart; not yet).
-    fn confidence(&self, terms: &Terms) -> Vec<f64> {
+    /// Confidence per joint in 0–1: how well the estimate explains the frame's silhouettes (its
+    /// silhouette term against the loss threshold) times how well they support the bone that
+    /// places the joint ([`FrameCost::capsule_support`] of that bone's capsules, their mean): the
+    /// wrist's is the forearm's, the knee's the thigh's, the root's the pelvis's. A joint whose
+    /// bone has no capsule (the shoulder's, on the clavicle) takes its parent's.
+    fn confidence(&self, cost: &FrameCost<'_>, x: &[f64], terms: &Terms) -> Vec<f64> {
         let fit = (1.0 - terms.silhouette / self.options.lost_silhouette).clamp(0.0, 1.0);
-        vec![fit; self.body.skeleton().joints().len()]
+        let mut s = Scratch::default();
+        self.space.to_frame(x, &mut s.frame);
+        let support = cost.capsule_support(&mut s);
+        let spec = self.body.proxy_spec();
+        let joints = self.body.skeleton().joints();
+        let mut out: Vec<f64> = Vec::with_capacity(joints.len());
+        for (j, joint) in joints.iter().enumerate() {
+            let bone = joint.parent.unwrap_or(j);
+            let shares: Vec<f64> = spec
+                .iter()
+                .zip(&support)
+                .filter(|(c, _)| c.joint == bone)
+                .filter_map(|(_, s)| *s)
+                .collect();
+            // Parents precede their children, so a parent's confidence is already in `out`.
+            let c = if shares.is_empty() {
+                joint.parent.map_or(fit, |p| out[p])
+            } else {
+                fit * shares.iter().sum::<f64>() / shares.len() as f64
+            };
+            out.push(c);
+        }
+        out
     }
 }
 

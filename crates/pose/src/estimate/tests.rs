@@ -570,3 +570,59 @@ fn annealing_does_not_evaluate_known_costs_again() {
     assert_eq!(k.evaluations, r.evaluations - 1);
     assert_eq!((k.best, k.best_cost), (r.best, r.best_cost));
 }
+
+/// Confidence is per joint: with the right arm put where the performer's is not, the right
+/// wrist's and elbow's confidence falls well below the left's (every joint's falls a little, with
+/// the frame's fit), while at the truth both sides are alike and high.
+#[test]
+fn confidence_is_lower_for_a_joint_the_silhouettes_do_not_support() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let space = Space::new(&body);
+    let motion = phrase(&body, Phrase::Jump, &Variation::default());
+    let truth = motion.channels(36).unwrap().to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let tracker = Tracker::new(body.clone(), cams.clone(), TrackerOptions::default()).unwrap();
+    let cost = FrameCost {
+        body: &body,
+        views: &tracker.views,
+        observations: &obs,
+        weights: CostWeights::default(),
+        topology: None,
+        trim_worst_view: true,
+    };
+    let truth_x = space.from_frame(&truth);
+    // The right arm raised straight out to the side, the elbow straight.
+    let mut off = truth_x.clone();
+    for d in space.of_part(Part::RightArm) {
+        off[d] = 0.0;
+    }
+    space.clamp(&mut off);
+    let confidence = |x: &[f64]| {
+        let terms = super::terms_of(&space, &cost, x);
+        tracker.confidence(&cost, x, &terms)
+    };
+    let sk = body.skeleton();
+    let at = |name: &str| sk.joints().iter().position(|j| j.name == name).unwrap();
+    let (at_truth, at_off) = (confidence(&truth_x), confidence(&off));
+    assert_eq!(at_truth.len(), sk.joints().len());
+    eprintln!("confidence at the truth {at_truth:.2?}, with the right arm off {at_off:.2?}");
+    for (l, r) in [("LeftHand", "RightHand"), ("LeftForeArm", "RightForeArm")] {
+        let (l, r) = (at(l), at(r));
+        assert!(
+            at_truth[l] > 0.5 && (at_truth[l] - at_truth[r]).abs() < 0.1,
+            "at the truth {l}: {:.2}, {r}: {:.2}",
+            at_truth[l],
+            at_truth[r]
+        );
+        assert!(
+            at_off[r] < at_off[l] - 0.15,
+            "arm off: {l}: {:.2}, {r}: {:.2}",
+            at_off[l],
+            at_off[r]
+        );
+    }
+    // The legs do not move: their joints keep their confidence, but for the frame's fit.
+    let foot = at("LeftFoot");
+    assert!(at_off[foot] > 0.5 * at_truth[foot], "{:.2}", at_off[foot]);
+}
