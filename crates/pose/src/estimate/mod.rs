@@ -81,6 +81,29 @@ pub struct TrackerOptions {
     /// The rival is kept only while its cost is within this fraction of the estimate's (at
     /// initialisation and every frame after).
     pub rival_margin: f64,
+    /// The adaptive search's arm recovery while tracking (None: off): an arm the silhouettes do
+    /// not support is searched again from hanging.
+    pub arm_recovery: Option<ArmRecovery>,
+}
+
+/// When and how the tracker looks for an arm afresh ([`TrackerOptions::arm_recovery`]): when, at
+/// a tracked frame's estimate, the arm's upper-arm and forearm capsules have on average less than
+/// `min_support` of their pixels on the observed silhouette (each the median over views; see
+/// [`FrameCost::capsule_support`]), the arm is put hanging by the side and searched from there at
+/// `scale` times the tracking step, and kept when that costs less. An arm drawn off the performer
+/// in most views is lost; searched from where it went wrong (behind the back, say, after a jump's
+/// swing) it rarely comes back. The trigger matters: re-searching every arm whenever the frame's
+/// silhouette term rose (tried) found arms that cost less and were wrong, and lost batch takes.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ArmRecovery {
+    /// Mean support of the arm's capsules below which it is searched again (0–1).
+    pub min_support: f64,
+    /// First-layer particles of the search.
+    pub particles: usize,
+    /// Most layers of the search.
+    pub layers: usize,
+    /// First diffusion, times each parameter's tracking σ.
+    pub scale: f64,
 }
 
 /// How the adaptive search tries a limb somewhere its own search from the prediction cannot get:
@@ -126,6 +149,12 @@ impl Default for TrackerOptions {
             }),
             rival_frames: 8,
             rival_margin: 0.2,
+            arm_recovery: Some(ArmRecovery {
+                min_support: 0.7,
+                particles: 32,
+                layers: 6,
+                scale: 3.0,
+            }),
         }
     }
 }
@@ -342,6 +371,17 @@ impl Tracker {
             }
         };
         let mut terms = terms_of(&self.space, &cost, &x);
+        if let Some(recovery) = self
+            .options
+            .arm_recovery
+            .filter(|_| !initialised && self.options.adaptive)
+        {
+            let (y, cy) = self.recover_arms(&cost, &x, c, recovery, &mut rng, &mut evaluations);
+            if cy < c {
+                (x, c) = (y, cy);
+                terms = terms_of(&self.space, &cost, &x);
+            }
+        }
         if !initialised && terms.silhouette > self.options.lost_silhouette {
             // Lost: search again from the observations alone, and keep whichever is better.
             let ((y, cy), rival) = self.initialise(&cost, &mut rng, &mut evaluations);
@@ -589,6 +629,84 @@ impl Tracker {
         (x, c)
     }
 
+    /// Each arm of `x` (cost `c`) the silhouettes do not support searched again from hanging
+    /// (see [`ArmRecovery`]); returns the best found, `x` itself when nothing cost less.
+    fn recover_arms(
+        &self,
+        cost: &FrameCost<'_>,
+        x: &[f64],
+        c: f64,
+        recovery: ArmRecovery,
+        rng: &mut SplitMix64,
+        evaluations: &mut usize,
+    ) -> (Vec<f64>, f64) {
+        let mut s = Scratch::default();
+        self.space.to_frame(x, &mut s.frame);
+        let support = cost.capsule_support(&mut s);
+        let (mut x, mut c) = (x.to_vec(), c);
+        for (part, bones) in [
+            (Part::LeftArm, [J::LEFT_ARM, J::LEFT_FORE_ARM]),
+            (Part::RightArm, [J::RIGHT_ARM, J::RIGHT_FORE_ARM]),
+        ] {
+            if self
+                .support_of(&support, &bones)
+                .is_none_or(|v| v >= recovery.min_support)
+            {
+                continue;
+            }
+            let mut from = x.clone();
+            self.hang_arm(&mut from, part);
+            let r = self.anneal_part(
+                cost,
+                Start {
+                    x: &from,
+                    cost: None,
+                },
+                part,
+                recovery.scale,
+                recovery.particles,
+                recovery.layers,
+                rng,
+            );
+            *evaluations += r.evaluations;
+            if r.best_cost < c {
+                (x, c) = (r.best, r.best_cost);
+            }
+        }
+        (x, c)
+    }
+
+    /// The mean [`FrameCost::capsule_support`] of the capsules of `bones` (capsules by the joint
+    /// whose bone they model), None when no view sees any of them.
+    fn support_of(&self, support: &[Option<f64>], bones: &[usize]) -> Option<f64> {
+        let shares: Vec<f64> = self
+            .body
+            .proxy_spec()
+            .iter()
+            .zip(support)
+            .filter(|(c, _)| bones.contains(&c.joint))
+            .filter_map(|(_, s)| *s)
+            .collect();
+        (!shares.is_empty()).then(|| shares.iter().sum::<f64>() / shares.len() as f64)
+    }
+
+    /// Arm `part` of `x` hanging by the side (the shoulder lowered 80°), the elbow straight.
+    fn hang_arm(&self, x: &mut [f64], part: Part) {
+        let (shoulder, angle) = match part {
+            Part::LeftArm => ("left_shoulder.y", 80.0),
+            Part::RightArm => ("right_shoulder.y", -80.0),
+            _ => return,
+        };
+        for d in self.space.of_part(part) {
+            x[d] = if self.space.dofs()[d].name == shoulder {
+                angle
+            } else {
+                0.0
+            };
+        }
+        self.space.clamp(x);
+    }
+
     /// One adaptive annealing run over the parameters of `part` from `from`: `particles` in the
     /// first layer, KLD-sampled from half to three times that after, at most `layers` layers,
     /// stopping early once a layer improves the cost by less than half a percent.
@@ -652,20 +770,14 @@ impl Tracker {
     ) -> ((Vec<f64>, f64), Option<Rival>) {
         let centre = silhouette_centre_of(&self.cameras(), cost.observations);
         let rest = self.body.skeleton().rest_positions()[J::HIPS];
-        let dofs = self.space.dofs();
-        let idx = |name: &str| dofs.iter().position(|d| d.name == name);
         let mut base = self.space.rest();
         if let Some(c) = centre {
             base[0] = c.x - rest.x;
             base[1] = c.y - rest.y;
         }
         // Arms hanging, the way most phrases start and end.
-        if let Some(i) = idx("left_shoulder.y") {
-            base[i] = 80.0;
-        }
-        if let Some(i) = idx("right_shoulder.y") {
-            base[i] = -80.0;
-        }
+        self.hang_arm(&mut base, Part::LeftArm);
+        self.hang_arm(&mut base, Part::RightArm);
         let Some(yaw) = self.yaw else {
             return (
                 self.search(cost, &base, Sweep::Initial { scale: 3.0 }, rng, evaluations),
@@ -780,22 +892,14 @@ impl Tracker {
         let mut s = Scratch::default();
         self.space.to_frame(x, &mut s.frame);
         let support = cost.capsule_support(&mut s);
-        let spec = self.body.proxy_spec();
         let joints = self.body.skeleton().joints();
         let mut out: Vec<f64> = Vec::with_capacity(joints.len());
         for (j, joint) in joints.iter().enumerate() {
             let bone = joint.parent.unwrap_or(j);
-            let shares: Vec<f64> = spec
-                .iter()
-                .zip(&support)
-                .filter(|(c, _)| c.joint == bone)
-                .filter_map(|(_, s)| *s)
-                .collect();
             // Parents precede their children, so a parent's confidence is already in `out`.
-            let c = if shares.is_empty() {
-                joint.parent.map_or(fit, |p| out[p])
-            } else {
-                fit * shares.iter().sum::<f64>() / shares.len() as f64
+            let c = match self.support_of(&support, &[bone]) {
+                Some(v) => fit * v,
+                None => joint.parent.map_or(fit, |p| out[p]),
             };
             out.push(c);
         }

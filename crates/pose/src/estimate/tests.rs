@@ -626,3 +626,58 @@ fn confidence_is_lower_for_a_joint_the_silhouettes_do_not_support() {
     let foot = at("LeftFoot");
     assert!(at_off[foot] > 0.5 * at_truth[foot], "{:.2}", at_off[foot]);
 }
+
+/// The arm recovery: at a frame with the arms down, the right arm held straight up (off the
+/// performer's silhouette in most views) is searched again from hanging and found; at the truth no
+/// arm lacks support, and nothing is spent.
+#[test]
+fn the_arm_recovery_searches_again_an_arm_the_silhouettes_do_not_support() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let space = Space::new(&body);
+    let motion = phrase(&body, Phrase::Jump, &Variation::default());
+    let truth = motion.channels(3).unwrap().to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let tracker = Tracker::new(body.clone(), cams.clone(), TrackerOptions::default()).unwrap();
+    let recovery = TrackerOptions::default().arm_recovery.unwrap();
+    let cost = FrameCost {
+        body: &body,
+        views: &tracker.views,
+        observations: &obs,
+        weights: CostWeights::default(),
+        topology: None,
+        trim_worst_view: true,
+    };
+    let cost_of = |x: &[f64]| super::apf::evaluate(&space, &cost, &[x.to_vec()])[0];
+    let recover = |x: &[f64]| {
+        let mut rng = geometry::rng::SplitMix64::new(7);
+        let mut evaluations = 0;
+        let (y, c) =
+            tracker.recover_arms(&cost, x, cost_of(x), recovery, &mut rng, &mut evaluations);
+        (y, c, evaluations)
+    };
+    let truth_x = space.from_frame(&truth);
+    let (_, _, spent) = recover(&truth_x);
+    assert_eq!(spent, 0, "no arm of the truth lacks support");
+    let mut up = truth_x.clone();
+    for d in space.of_part(Part::RightArm) {
+        up[d] = if space.dofs()[d].name == "right_shoulder.y" {
+            80.0
+        } else {
+            0.0
+        };
+    }
+    space.clamp(&mut up);
+    let (y, c, spent) = recover(&up);
+    let mut frame = Vec::new();
+    space.to_frame(&up, &mut frame);
+    let before = mpjpe_mm(&body, &frame, &truth);
+    space.to_frame(&y, &mut frame);
+    let after = mpjpe_mm(&body, &frame, &truth);
+    eprintln!("arm up: {before:.1} mm; recovered: {after:.1} mm, {spent} evaluations");
+    assert!(spent > 0 && c < cost_of(&up));
+    assert!(
+        before > 50.0 && after < 20.0,
+        "{before:.1} -> {after:.1} mm"
+    );
+}
