@@ -93,6 +93,10 @@ pub struct EstimateArgs {
     /// The performer's height in metres (default: measured from the silhouettes).
     #[arg(long)]
     pub body_height: Option<f64>,
+    /// The performer's build, when known: every girth of the body times this (default 1, an
+    /// average build; 0.8 slender, 1.3 heavy), as `synth --girth` films it.
+    #[arg(long, value_parser = parse_girth)]
+    pub girth: Option<f64>,
     /// Only the first N frames.
     #[arg(long)]
     pub frames: Option<usize>,
@@ -588,6 +592,15 @@ fn parse_smoothing(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if (0.0..=most).contains(&v) => Ok(v),
         Ok(_) => Err(format!("must be between 0 and {most} (frames)")),
+        Err(e) => Err(format!("not a number: {e}")),
+    }
+}
+
+/// A build (`estimate --girth`): within the range [`pose::Proportions::validate`] accepts.
+fn parse_girth(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.5..=2.0).contains(&v) => Ok(v),
+        Ok(_) => Err("must be between 0.5 and 2.0 (1 is an average build)".into()),
         Err(e) => Err(format!("not a number: {e}")),
     }
 }

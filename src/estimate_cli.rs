@@ -353,6 +353,9 @@ pub struct Settings {
     pub downscale: Option<u32>,
     /// The performer's height, metres; estimated from the silhouettes when None.
     pub body_height: Option<f64>,
+    /// The performer's build (every girth times this; see [`pose::Proportions::girth`]); 1, an
+    /// average build, when None.
+    pub girth: Option<f64>,
     /// Only the first this many frames.
     pub max_frames: Option<usize>,
     /// σ in frames of the smoothing over time of the finished motion (0: none; see
@@ -769,7 +772,10 @@ impl<'t> Estimation<'t> {
                 (h.clamp(1.0, 2.3), true)
             }
         };
-        let proportions = pose::Proportions::from_height(height);
+        let mut proportions = pose::Proportions::from_height(height);
+        if let Some(g) = settings.girth {
+            proportions.girth = g;
+        }
         let body = pose::body::BodyModel::new(&proportions)
             .map_err(|e| anyhow::anyhow!("building the body: {e}"))?;
         let mut tracker = Tracker::new(body, observer.working.clone(), settings.tracker.clone())
@@ -998,6 +1004,7 @@ pub fn estimate(args: crate::config::EstimateArgs) -> anyhow::Result<()> {
         },
         downscale: args.downscale,
         body_height: args.body_height,
+        girth: args.girth,
         max_frames: args.frames,
         smoothing_frames: args.smooth,
         progress: !args.quiet,
@@ -1071,6 +1078,7 @@ pub fn write_outputs(out: &Path, est: &Estimated, settings: &Settings) -> anyhow
         "tracker": settings.tracker,
         "body_height_m": est.body_height_m.0,
         "body_height_estimated": est.body_height_m.1,
+        "girth": settings.girth.unwrap_or(1.0),
         "seconds_observations": est.seconds.0,
         "seconds_tracking": est.seconds.1,
         "joints": est.motion.skeleton.joints().iter().map(|j| j.name.clone()).collect::<Vec<_>>(),
@@ -1143,6 +1151,7 @@ pub fn eval_batch(dir: &Path, no_adapt: bool, json: bool) -> anyhow::Result<()> 
                 },
                 downscale: None,
                 body_height: None,
+                girth: None,
                 max_frames: None,
                 smoothing_frames: pose::estimate::SMOOTHING_FRAMES,
                 progress: false,

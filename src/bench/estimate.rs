@@ -57,6 +57,7 @@ pub fn run(quick: bool) -> anyhow::Result<Vec<Record>> {
             },
             downscale: None,
             body_height: None,
+            girth: None,
             max_frames: None,
             smoothing_frames: pose::estimate::SMOOTHING_FRAMES,
             progress: false,

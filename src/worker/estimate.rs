@@ -730,6 +730,7 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         },
         downscale: None,
         body_height: None,
+        girth: None,
         max_frames: params.frames.map(|n| n as usize),
         smoothing_frames: params.smoothing_frames,
         progress: false,

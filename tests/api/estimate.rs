@@ -102,6 +102,29 @@ fn estimate_is_deterministic_and_eval_reads_it() {
 }
 
 #[test]
+fn a_known_build_is_used_and_an_impossible_one_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("t");
+    take(&dir);
+    let d = dir.to_str().unwrap();
+    let out = dir.join("g.json");
+    let o = out.to_str().unwrap();
+    ok(&[
+        "estimate", "--take", d, "--out", o, "--frames", "1", "--girth", "1.2", "--quiet",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("g.report.json")).unwrap()).unwrap();
+    assert_eq!(report["girth"].as_f64(), Some(1.2), "{report}");
+    let bad = run(&["estimate", "--take", d, "--out", o, "--girth", "3"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert!(
+        err.contains("--girth") && err.contains("between 0.5 and 2.0"),
+        "{err}"
+    );
+}
+
+#[test]
 fn broken_takes_are_refused_before_any_compute() {
     let tmp = tempfile::tempdir().unwrap();
     let base = tmp.path().join("base");
