@@ -91,7 +91,7 @@ pub struct EstimateArgs {
     #[arg(long)]
     pub downscale: Option<u32>,
     /// The performer's height in metres (default: measured from the silhouettes).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_body_height)]
     pub body_height: Option<f64>,
     /// The performer's build, when known: every girth of the body times this (default 1, an
     /// average build; 0.8 slender, 1.3 heavy), as `synth --girth` films it.
@@ -596,11 +596,24 @@ fn parse_smoothing(s: &str) -> Result<f64, String> {
     }
 }
 
-/// A build (`estimate --girth`): within the range [`pose::Proportions::validate`] accepts.
-fn parse_girth(s: &str) -> Result<f64, String> {
+/// A performer's height (`estimate --body-height`), metres.
+fn parse_body_height(s: &str) -> Result<f64, String> {
+    let (lo, hi) = crate::estimate_cli::BODY_HEIGHT_M.into_inner();
     match s.parse::<f64>() {
-        Ok(v) if (0.5..=2.0).contains(&v) => Ok(v),
-        Ok(_) => Err("must be between 0.5 and 2.0 (1 is an average build)".into()),
+        Ok(v) if (lo..=hi).contains(&v) => Ok(v),
+        Ok(_) => Err(format!("must be between {lo:.1} and {hi:.1} (metres)")),
+        Err(e) => Err(format!("not a number: {e}")),
+    }
+}
+
+/// A build (`estimate --girth`).
+fn parse_girth(s: &str) -> Result<f64, String> {
+    let (lo, hi) = crate::estimate_cli::GIRTH.into_inner();
+    match s.parse::<f64>() {
+        Ok(v) if (lo..=hi).contains(&v) => Ok(v),
+        Ok(_) => Err(format!(
+            "must be between {lo:.1} and {hi:.1} (1 is an average build)"
+        )),
         Err(e) => Err(format!("not a number: {e}")),
     }
 }

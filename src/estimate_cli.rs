@@ -344,6 +344,13 @@ fn read_keypoints(dir: &Path, format: Option<&str>) -> anyhow::Result<Vec<Vec<[[
         .collect())
 }
 
+/// The performer's heights, metres, that may be given (`--body-height`, the job's `body_height_m`).
+pub const BODY_HEIGHT_M: std::ops::RangeInclusive<f64> = 0.5..=2.5;
+
+/// The builds that may be given (`--girth`, the job's `girth`): those
+/// [`pose::Proportions::validate`] accepts.
+pub const GIRTH: std::ops::RangeInclusive<f64> = 0.5..=2.0;
+
 /// How to estimate.
 #[derive(Debug, Clone)]
 pub struct Settings {

@@ -69,6 +69,14 @@ pub struct EstimateParams {
     /// 1.2; 0 keeps every frame as tracked).
     #[serde(default = "default_smoothing_frames")]
     pub smoothing_frames: f64,
+    /// The performer's standing height in metres (0.5–2.5), when known; default: measured from
+    /// the silhouettes of the first frames.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub body_height_m: Option<f64>,
+    /// The performer's build, when known: every girth of the body times this (0.5–2.0; 1 is an
+    /// average build, the default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub girth: Option<f64>,
     /// For tests of resumption: the job's first attempt fails (retryably) after writing this
     /// many checkpoints, as a crash there would; the retry resumes from the last one. Left out
     /// of the OpenAPI document, and refused as an unknown field unless the server runs with
@@ -99,6 +107,8 @@ impl Default for EstimateParams {
             frames: None,
             chunk_frames: DEFAULT_CHUNK_FRAMES,
             smoothing_frames: default_smoothing_frames(),
+            body_height_m: None,
+            girth: None,
             interrupt_after_chunks: None,
         }
     }
@@ -151,6 +161,24 @@ impl EstimateParams {
             e.push(FieldError::new(
                 "/smoothing_frames",
                 format!("must be between 0 and {most} (frames)"),
+            ));
+        }
+        if let Some(h) = self.body_height_m
+            && !estimate_cli::BODY_HEIGHT_M.contains(&h)
+        {
+            let (lo, hi) = estimate_cli::BODY_HEIGHT_M.into_inner();
+            e.push(FieldError::new(
+                "/body_height_m",
+                format!("must be between {lo:.1} and {hi:.1} (metres)"),
+            ));
+        }
+        if let Some(g) = self.girth
+            && !estimate_cli::GIRTH.contains(&g)
+        {
+            let (lo, hi) = estimate_cli::GIRTH.into_inner();
+            e.push(FieldError::new(
+                "/girth",
+                format!("must be between {lo:.1} and {hi:.1} (1 is an average build)"),
             ));
         }
         if self.interrupt_after_chunks == Some(0) {
@@ -729,8 +757,8 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
             ..TrackerOptions::default()
         },
         downscale: None,
-        body_height: None,
-        girth: None,
+        body_height: params.body_height_m,
+        girth: params.girth,
         max_frames: params.frames.map(|n| n as usize),
         smoothing_frames: params.smoothing_frames,
         progress: false,
@@ -869,6 +897,7 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         "evaluations_per_frame": evaluations as f64 / estimated.frames.len().max(1) as f64,
         "body_height_m": estimated.body_height_m.0,
         "body_height_estimated": estimated.body_height_m.1,
+        "girth": params.girth.unwrap_or(1.0),
         "reinitialised_frames": reinitialised.len(),
         "checkpoints": chunks.len(),
         // How this run got there, not part of the motion: frames taken from the checkpoint.

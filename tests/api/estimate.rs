@@ -102,7 +102,7 @@ fn estimate_is_deterministic_and_eval_reads_it() {
 }
 
 #[test]
-fn a_known_build_is_used_and_an_impossible_one_refused() {
+fn a_known_build_is_used_and_an_impossible_build_or_height_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("t");
     take(&dir);
@@ -120,6 +120,13 @@ fn a_known_build_is_used_and_an_impossible_one_refused() {
     assert!(!bad.status.success());
     assert!(
         err.contains("--girth") && err.contains("between 0.5 and 2.0"),
+        "{err}"
+    );
+    let bad = run(&["estimate", "--take", d, "--out", o, "--body-height", "17"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert!(
+        err.contains("--body-height") && err.contains("between 0.5 and 2.5"),
         "{err}"
     );
 }

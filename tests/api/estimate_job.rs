@@ -333,11 +333,16 @@ async fn estimate_job_resumes_from_its_last_checkpoint_with_the_same_motion() {
     let interrupted = start(
         &server,
         &take,
-        &json!({"seed": 3, "chunk_frames": 2, "interrupt_after_chunks": 1}),
+        &json!({"seed": 3, "chunk_frames": 2, "interrupt_after_chunks": 1, "body_height_m": 1.72, "girth": 1.1}),
     )
     .await;
     // The same estimate in one go, in chunks of another size.
-    let through = start(&server, &take, &json!({"seed": 3, "chunk_frames": 4})).await;
+    let through = start(
+        &server,
+        &take,
+        &json!({"seed": 3, "chunk_frames": 4, "body_height_m": 1.72, "girth": 1.1}),
+    )
+    .await;
     let id = interrupted["id"].as_str().unwrap();
     let key = interrupted["result_key"].as_str().unwrap();
     let deadline = Instant::now() + Duration::from_secs(300);
@@ -366,6 +371,10 @@ async fn estimate_job_resumes_from_its_last_checkpoint_with_the_same_motion() {
     let r = result(&server, &interrupted).await;
     assert_eq!(r["resumed_from_frame"], 2, "{r}");
     assert_eq!(r["checkpoints"], 2, "{r}");
+    // The build and height given are the ones used, after the resumption too.
+    assert_eq!(r["body_height_m"], 1.72, "{r}");
+    assert_eq!(r["body_height_estimated"], false, "{r}");
+    assert_eq!(r["girth"], 1.1, "{r}");
     assert!(store.checkpoint(key).await.unwrap().is_none());
 
     let whole = ended(&server, through["id"].as_str().unwrap(), 300).await;
@@ -479,6 +488,13 @@ async fn estimate_job_refuses_takes_and_parameters_that_cannot_work() {
             "invalid-field",
             "/smoothing_frames",
         ),
+        (
+            json!({"body_height_m": 3.1}),
+            422,
+            "invalid-field",
+            "/body_height_m",
+        ),
+        (json!({"girth": 0.2}), 422, "invalid-field", "/girth"),
         (json!({"views": ["cam_a"]}), 422, "invalid-field", "/views"),
         (
             json!({"views": ["cam_a", "cam_a"]}),
@@ -628,6 +644,8 @@ async fn estimate_job_refuses_takes_and_parameters_that_cannot_work() {
         "frames",
         "chunk_frames",
         "smoothing_frames",
+        "body_height_m",
+        "girth",
     ] {
         assert!(props.get(p).is_some(), "EstimateParams lacks {p}: {props}");
     }
