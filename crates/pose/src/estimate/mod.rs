@@ -84,6 +84,37 @@ pub struct TrackerOptions {
     /// The adaptive search's arm recovery while tracking (None: off): an arm the silhouettes do
     /// not support is searched again from hanging.
     pub arm_recovery: Option<ArmRecovery>,
+    /// The adaptive search's arm reach while tracking, after the arm recovery (None: off): each
+    /// arm searched again from where the silhouettes hold something the estimate leaves out.
+    /// Not while a rival facing is in the running: the rival's path gets no such search, and the
+    /// two are compared frame by frame.
+    pub arm_reach: Option<ArmReach>,
+}
+
+/// How the tracker looks for an arm where the silhouettes say it is ([`TrackerOptions::arm_reach`]).
+/// An arm drawn over the body, where every view still shows silhouette, is well supported and
+/// costs little, while the performer's arm is out to the side, uncovered. Per view, the observed
+/// silhouette's pixels more than `margin_px` from the estimate's are what it leaves out; where
+/// they are at least `min_unexplained` of the silhouette in two views or more, the point nearest
+/// the rays through their centroids is where something is missing. For each arm, of `samples`
+/// poses drawn within its limits, the one whose forearm's middle comes nearest that point (when
+/// within `max_start_m`) is searched from (`particles`, `layers`, at the tracking step), and kept
+/// when that costs less.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ArmReach {
+    /// Share of a view's silhouette the estimate must leave out for the view to count (0–1).
+    pub min_unexplained: f64,
+    /// Pixels of the silhouette within this many (working) pixels of the estimate's count as
+    /// explained.
+    pub margin_px: i64,
+    /// Arm poses drawn to start the search from.
+    pub samples: usize,
+    /// No search when the nearest drawn forearm is further than this from the point, metres.
+    pub max_start_m: f64,
+    /// First-layer particles of the search.
+    pub particles: usize,
+    /// Most layers of the search.
+    pub layers: usize,
 }
 
 /// When and how the tracker looks for an arm afresh ([`TrackerOptions::arm_recovery`]): when, at
@@ -154,6 +185,14 @@ impl Default for TrackerOptions {
                 particles: 32,
                 layers: 6,
                 scale: 3.0,
+            }),
+            arm_reach: Some(ArmReach {
+                min_unexplained: 0.03,
+                margin_px: 2,
+                samples: 64,
+                max_start_m: 0.25,
+                particles: 32,
+                layers: 6,
             }),
         }
     }
@@ -381,6 +420,15 @@ impl Tracker {
                 (x, c) = (y, cy);
                 terms = terms_of(&self.space, &cost, &x);
             }
+        }
+        if let Some(reach) = self
+            .options
+            .arm_reach
+            .filter(|_| !initialised && self.options.adaptive && self.rival.is_none())
+            && let Some(better) = self.reach_arms(&cost, &x, c, reach, &mut rng, &mut evaluations)
+        {
+            (x, c) = better;
+            terms = terms_of(&self.space, &cost, &x);
         }
         if !initialised && terms.silhouette > self.options.lost_silhouette {
             // Lost: search again from the observations alone, and keep whichever is better.
@@ -676,6 +724,121 @@ impl Tracker {
         (x, c)
     }
 
+    /// Where the observed silhouettes hold something the estimate `x` leaves out (see
+    /// [`ArmReach`]), None unless two views or more say so.
+    fn unexplained_point(
+        &self,
+        cost: &FrameCost<'_>,
+        x: &[f64],
+        reach: ArmReach,
+    ) -> Option<Point3<f64>> {
+        let mut s = Scratch::default();
+        self.space.to_frame(x, &mut s.frame);
+        let sk = self.body.skeleton();
+        sk.forward_kinematics_into(&s.frame, &mut s.fk);
+        let mut caps = Vec::new();
+        self.body.proxy_into(&s.fk, &mut caps);
+        let mut mask = vision::raster::Mask::default();
+        let mut rays = Vec::new();
+        for (view, obs) in self.views.iter().zip(cost.observations) {
+            if vision::raster::capsule_silhouette_box_into(
+                &view.camera,
+                &view.rays,
+                &caps,
+                &mut mask,
+            )
+            .is_err()
+            {
+                continue;
+            }
+            let (w, h) = (mask.width() as i64, mask.height() as i64);
+            let m = mask.data();
+            let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+            for &(i, _) in &obs.inside {
+                let (px, py) = (i as i64 % w, i as i64 / w);
+                let r = reach.margin_px;
+                let near = (-r..=r).any(|dy| {
+                    (-r..=r).any(|dx| {
+                        let (qx, qy) = (px + dx, py + dy);
+                        qx >= 0 && qy >= 0 && qx < w && qy < h && m[(qy * w + qx) as usize] != 0
+                    })
+                });
+                if !near {
+                    sx += px as f64;
+                    sy += py as f64;
+                    n += 1;
+                }
+            }
+            if n == 0 || (n as f64) < reach.min_unexplained * obs.inside.len() as f64 {
+                continue;
+            }
+            let n = n as f64;
+            rays.push(view.camera.pixel_ray_world(Point2::new(sx / n, sy / n)));
+        }
+        nearest_to_rays(&rays)
+    }
+
+    /// Each arm of `x` (cost `c`) searched again from where the silhouettes hold something `x`
+    /// leaves out (see [`ArmReach`]); returns the pose with the arm found when one replaced `x`'s.
+    fn reach_arms(
+        &self,
+        cost: &FrameCost<'_>,
+        x: &[f64],
+        c: f64,
+        reach: ArmReach,
+        rng: &mut SplitMix64,
+        evaluations: &mut usize,
+    ) -> Option<(Vec<f64>, f64)> {
+        let target = self.unexplained_point(cost, x, reach)?;
+        let sk = self.body.skeleton();
+        let (mut best, mut bc) = (x.to_vec(), c);
+        let mut replaced = false;
+        let mut frame = Vec::new();
+        for part in [Part::LeftArm, Part::RightArm] {
+            let dims = self.space.of_part(part);
+            let hand = part.end_joint();
+            let elbow = if part == Part::LeftArm {
+                J::LEFT_FORE_ARM
+            } else {
+                J::RIGHT_FORE_ARM
+            };
+            let mut start: Option<(f64, Vec<f64>)> = None;
+            for _ in 0..reach.samples {
+                let mut y = best.clone();
+                for &d in &dims {
+                    let dof = &self.space.dofs()[d];
+                    y[d] = rng.uniform(dof.lo, dof.hi);
+                }
+                self.space.to_frame(&y, &mut frame);
+                let fk = sk.forward_kinematics(&frame);
+                let mid = 0.5 * (fk[hand].translation.vector + fk[elbow].translation.vector);
+                let e = (mid - target.coords).norm();
+                if start.as_ref().is_none_or(|(b, _)| e < *b) {
+                    start = Some((e, y));
+                }
+            }
+            let Some((e, y)) = start else { continue };
+            if e > reach.max_start_m {
+                continue;
+            }
+            let r = self.anneal_part(
+                cost,
+                Start { x: &y, cost: None },
+                part,
+                1.0,
+                reach.particles,
+                reach.layers,
+                rng,
+            );
+            *evaluations += r.evaluations;
+            if r.best_cost < bc {
+                (best, bc) = (r.best, r.best_cost);
+                replaced = true;
+            }
+        }
+        replaced.then_some((best, bc))
+    }
+
     /// The mean [`FrameCost::capsule_support`] of the capsules of `bones` (capsules by the joint
     /// whose bone they model), None when no view sees any of them.
     fn support_of(&self, support: &[Option<f64>], bones: &[usize]) -> Option<f64> {
@@ -960,9 +1123,7 @@ pub fn silhouette_centre_of<C: std::borrow::Borrow<vision::Camera>, S: Silhouett
     cameras: &[C],
     silhouettes: &[S],
 ) -> Option<Point3<f64>> {
-    let mut a = nalgebra::Matrix3::<f64>::zeros();
-    let mut b = Vector3::<f64>::zeros();
-    let mut rays = 0;
+    let mut rays = Vec::new();
     for (cam, o) in cameras.iter().zip(silhouettes) {
         let cam = cam.borrow();
         let w = cam.width as usize;
@@ -976,15 +1137,24 @@ pub fn silhouette_centre_of<C: std::borrow::Borrow<vision::Camera>, S: Silhouett
             continue;
         }
         let n = n as f64;
-        let (origin, dir) = cam.pixel_ray_world(Point2::new(sx / n, sy / n));
+        rays.push(cam.pixel_ray_world(Point2::new(sx / n, sy / n)));
+    }
+    nearest_to_rays(&rays)
+}
+
+/// The point nearest, in the least-squares sense, to every ray (origin, unit direction), or None
+/// with fewer than two (or all parallel).
+fn nearest_to_rays(rays: &[(Point3<f64>, nalgebra::Unit<Vector3<f64>>)]) -> Option<Point3<f64>> {
+    if rays.len() < 2 {
+        return None;
+    }
+    let mut a = nalgebra::Matrix3::<f64>::zeros();
+    let mut b = Vector3::<f64>::zeros();
+    for (origin, dir) in rays {
         let d = dir.into_inner();
         let p = nalgebra::Matrix3::identity() - d * d.transpose();
         a += p;
         b += p * origin.coords;
-        rays += 1;
-    }
-    if rays < 2 {
-        return None;
     }
     a.try_inverse().map(|inv| Point3::from(inv * b))
 }

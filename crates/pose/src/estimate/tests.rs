@@ -424,7 +424,8 @@ fn the_leg_exchange_puts_swapped_legs_back() {
 
 /// A tracker that lost an arm (the right arm held at the far end of its limits while the dancer
 /// swings both arms forward and up in a jump) gets it back by mirroring the other arm, and
-/// searching from where it went wrong does not.
+/// searching from where it went wrong does not. (The arm reach, off here to tell the two apart,
+/// finds that arm too: 12.6 mm without the mirror.)
 #[test]
 fn the_arm_mirror_brings_a_lost_arm_back() {
     let body = BodyModel::new(&Proportions::default()).unwrap();
@@ -458,6 +459,7 @@ fn the_arm_mirror_brings_a_lost_arm_back() {
         let defaults = TrackerOptions::default();
         let options = TrackerOptions {
             arm_mirror: defaults.arm_mirror.filter(|_| mirror),
+            arm_reach: None,
             ..defaults
         };
         let est = track_after(&body, &cams, options, vec![lost(f - 2), lost(f - 1)], &obs);
@@ -676,6 +678,60 @@ fn the_arm_recovery_searches_again_an_arm_the_silhouettes_do_not_support() {
     let after = mpjpe_mm(&body, &frame, &truth);
     eprintln!("arm up: {before:.1} mm; recovered: {after:.1} mm, {spent} evaluations");
     assert!(spent > 0 && c < cost_of(&up));
+    assert!(
+        before > 50.0 && after < 20.0,
+        "{before:.1} -> {after:.1} mm"
+    );
+}
+
+#[test]
+fn the_arm_reach_searches_an_arm_where_the_silhouettes_say_it_is() {
+    let body = BodyModel::new(&Proportions::default()).unwrap();
+    let cams = cameras(4, 160, 120);
+    let space = Space::new(&body);
+    // Port de bras frame 80: the arms up in fifth.
+    let truth = phrase(&body, Phrase::PortDeBras, &Variation::default())
+        .channels(80)
+        .unwrap()
+        .to_vec();
+    let obs = observe(&body, &cams, &truth);
+    let tracker = Tracker::new(body.clone(), cams.clone(), TrackerOptions::default()).unwrap();
+    let reach = TrackerOptions::default().arm_reach.unwrap();
+    let cost = FrameCost {
+        body: &body,
+        views: &tracker.views,
+        observations: &obs,
+        weights: CostWeights::default(),
+        topology: None,
+        trim_worst_view: true,
+    };
+    let cost_of = |x: &[f64]| super::apf::evaluate(&space, &cost, &[x.to_vec()])[0];
+    let truth_x = space.from_frame(&truth);
+    assert!(
+        tracker.unexplained_point(&cost, &truth_x, reach).is_none(),
+        "the truth leaves nothing out"
+    );
+    let mut down = truth_x.clone();
+    tracker.hang_arm(&mut down, Part::RightArm);
+    let mut rng = geometry::rng::SplitMix64::new(7);
+    let mut evaluations = 0;
+    let (y, c) = tracker
+        .reach_arms(
+            &cost,
+            &down,
+            cost_of(&down),
+            reach,
+            &mut rng,
+            &mut evaluations,
+        )
+        .expect("the raised arm is found");
+    let mut frame = Vec::new();
+    space.to_frame(&down, &mut frame);
+    let before = mpjpe_mm(&body, &frame, &truth);
+    space.to_frame(&y, &mut frame);
+    let after = mpjpe_mm(&body, &frame, &truth);
+    eprintln!("arm down: {before:.1} mm; reached: {after:.1} mm, {evaluations} evaluations");
+    assert!(c < cost_of(&down));
     assert!(
         before > 50.0 && after < 20.0,
         "{before:.1} -> {after:.1} mm"
