@@ -598,24 +598,14 @@ fn parse_smoothing(s: &str) -> Result<f64, String> {
 
 /// A performer's height (`estimate --body-height`), metres.
 fn parse_body_height(s: &str) -> Result<f64, String> {
-    let (lo, hi) = crate::estimate_cli::BODY_HEIGHT_M.into_inner();
-    match s.parse::<f64>() {
-        Ok(v) if (lo..=hi).contains(&v) => Ok(v),
-        Ok(_) => Err(format!("must be between {lo:.1} and {hi:.1} (metres)")),
-        Err(e) => Err(format!("not a number: {e}")),
-    }
+    let v = s.parse::<f64>().map_err(|e| format!("not a number: {e}"))?;
+    crate::estimate_cli::within(v, &crate::estimate_cli::BODY_HEIGHT_M, "metres")
 }
 
 /// A build (`estimate --girth`).
 fn parse_girth(s: &str) -> Result<f64, String> {
-    let (lo, hi) = crate::estimate_cli::GIRTH.into_inner();
-    match s.parse::<f64>() {
-        Ok(v) if (lo..=hi).contains(&v) => Ok(v),
-        Ok(_) => Err(format!(
-            "must be between {lo:.1} and {hi:.1} (1 is an average build)"
-        )),
-        Err(e) => Err(format!("not a number: {e}")),
-    }
+    let v = s.parse::<f64>().map_err(|e| format!("not a number: {e}"))?;
+    crate::estimate_cli::within(v, &crate::estimate_cli::GIRTH, "1 is an average build")
 }
 
 #[cfg(test)]

@@ -351,6 +351,20 @@ pub const BODY_HEIGHT_M: std::ops::RangeInclusive<f64> = 0.5..=2.5;
 /// [`pose::Proportions::validate`] accepts.
 pub const GIRTH: std::ops::RangeInclusive<f64> = 0.5..=2.0;
 
+/// `v` when it lies in `range`, else what is wrong with it (`unit` says what the bounds are in).
+/// The CLI's flags and the estimate job's parameters give the same message.
+pub fn within(v: f64, range: &std::ops::RangeInclusive<f64>, unit: &str) -> Result<f64, String> {
+    if range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "must be between {:.1} and {:.1} ({unit})",
+            range.start(),
+            range.end()
+        ))
+    }
+}
+
 /// How to estimate.
 #[derive(Debug, Clone)]
 pub struct Settings {
@@ -434,6 +448,8 @@ pub struct Estimated {
     pub frames: Vec<FrameEstimate>,
     /// The height used, metres, and whether it was estimated.
     pub body_height_m: (f64, bool),
+    /// The build used (see [`pose::Proportions::girth`]).
+    pub girth: f64,
     /// Wall-clock seconds spent on observations (decoding, silhouettes, hulls) and on tracking.
     pub seconds: (f64, f64),
 }
@@ -916,6 +932,7 @@ impl<'t> Estimation<'t> {
             motion,
             frames,
             body_height_m: self.body_height_m,
+            girth: self.tracker.body().proportions().girth,
             seconds: self.seconds,
         })
     }
@@ -1085,7 +1102,7 @@ pub fn write_outputs(out: &Path, est: &Estimated, settings: &Settings) -> anyhow
         "tracker": settings.tracker,
         "body_height_m": est.body_height_m.0,
         "body_height_estimated": est.body_height_m.1,
-        "girth": settings.girth.unwrap_or(1.0),
+        "girth": est.girth,
         "seconds_observations": est.seconds.0,
         "seconds_tracking": est.seconds.1,
         "joints": est.motion.skeleton.joints().iter().map(|j| j.name.clone()).collect::<Vec<_>>(),

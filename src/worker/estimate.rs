@@ -163,23 +163,24 @@ impl EstimateParams {
                 format!("must be between 0 and {most} (frames)"),
             ));
         }
-        if let Some(h) = self.body_height_m
-            && !estimate_cli::BODY_HEIGHT_M.contains(&h)
-        {
-            let (lo, hi) = estimate_cli::BODY_HEIGHT_M.into_inner();
-            e.push(FieldError::new(
+        let given = [
+            (
                 "/body_height_m",
-                format!("must be between {lo:.1} and {hi:.1} (metres)"),
-            ));
-        }
-        if let Some(g) = self.girth
-            && !estimate_cli::GIRTH.contains(&g)
-        {
-            let (lo, hi) = estimate_cli::GIRTH.into_inner();
-            e.push(FieldError::new(
+                self.body_height_m,
+                estimate_cli::BODY_HEIGHT_M,
+                "metres",
+            ),
+            (
                 "/girth",
-                format!("must be between {lo:.1} and {hi:.1} (1 is an average build)"),
-            ));
+                self.girth,
+                estimate_cli::GIRTH,
+                "1 is an average build",
+            ),
+        ];
+        for (pointer, value, range, unit) in given {
+            if let Some(Err(m)) = value.map(|v| estimate_cli::within(v, &range, unit)) {
+                e.push(FieldError::new(pointer, m));
+            }
         }
         if self.interrupt_after_chunks == Some(0) {
             e.push(FieldError::new(
@@ -897,7 +898,7 @@ pub fn run(job: &Job, ctx: &JobContext, env: &JobEnv) -> Result<serde_json::Valu
         "evaluations_per_frame": evaluations as f64 / estimated.frames.len().max(1) as f64,
         "body_height_m": estimated.body_height_m.0,
         "body_height_estimated": estimated.body_height_m.1,
-        "girth": params.girth.unwrap_or(1.0),
+        "girth": estimated.girth,
         "reinitialised_frames": reinitialised.len(),
         "checkpoints": chunks.len(),
         // How this run got there, not part of the motion: frames taken from the checkpoint.

@@ -793,7 +793,7 @@ impl Tracker {
         let sk = self.body.skeleton();
         let (mut best, mut bc) = (x.to_vec(), c);
         let mut replaced = false;
-        let mut frame = Vec::new();
+        let (mut frame, mut fk) = (Vec::new(), Vec::new());
         for part in [Part::LeftArm, Part::RightArm] {
             let dims = self.space.of_part(part);
             let hand = part.end_joint();
@@ -810,7 +810,7 @@ impl Tracker {
                     y[d] = rng.uniform(dof.lo, dof.hi);
                 }
                 self.space.to_frame(&y, &mut frame);
-                let fk = sk.forward_kinematics(&frame);
+                sk.forward_kinematics_into(&frame, &mut fk);
                 let mid = 0.5 * (fk[hand].translation.vector + fk[elbow].translation.vector);
                 let e = (mid - target.coords).norm();
                 if start.as_ref().is_none_or(|(b, _)| e < *b) {
